@@ -1,0 +1,342 @@
+"""Algorithm 2: one robot's MRPT loop, run every cycle Delta T.
+
+Each :class:`Agent` owns a tree of the *whole* team and plans for everyone; it talks to
+the others only through messages (robot id, tick, k^i, measured state, fingerprint).
+One cycle (:meth:`Agent.cycle`):
+
+1. communication update: ``k_team = min_j k^j``; the tree is cut to nodes with
+   ``k <= k_team`` (determinism rule 2); the team state is the broadcast measured
+   states, with the prediction x ~ x_hat for robots whose message is missing;
+2. stage update from the tree root (shared data only);
+3. best path P (Euclidean cost-to-go heuristic; ties: earliest tick, then key);
+4. lazy check: the measured team is propagated along P; the first infeasible node and
+   its subtree are removed and P is chosen again;
+5. P empty -> safety action (UAVs hover, UGVs brake) and a tree reset to the state the
+   safety action leads to, computed from broadcast states, so every robot resets alike;
+6. otherwise ``r_t = r|P + h(x_hat_t - x_t)`` with ``h = alpha * P(.)`` (Eq. 21), with
+   the correction dropped for any robot whose corrected reference leaves W_free; the
+   root moves to the first node of P and the rest of the tree is pruned;
+7. expansion (Alg. 1) of ``budget`` samples k_team+1 .. k_team+budget.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mrptree.mission import StagePlan, plan_stages
+from mrptree.planning.kernels import (
+    check_path,
+    expand_segment,
+    refs_free,
+    refs_free_mask,
+    team_cycle,
+)
+from mrptree.planning.tree import Tree
+from mrptree.sampling import Sampler
+from mrptree.team import Team
+
+EPS_SAMPLE_M = 0.05
+
+
+@dataclass
+class CycleResult:
+    tick: int
+    refA: np.ndarray
+    """References of every UAV (team order, (nA, 4))."""
+    refG: np.ndarray
+    safety: bool
+    k_team: int
+    stage: int
+    arrived: bool
+    prediction: list[np.ndarray | None]
+    """x_hat_t of each robot (team order), None if not in the tree."""
+    plan_ms: float = 0.0
+    expand_ms: float = 0.0
+    events: list[str] = field(default_factory=list)
+
+
+class Agent:
+    """Alg. 2 for one robot (``robot`` is a team-order index; None plans for the team).
+
+    Parameters
+    ----------
+    team : Team
+    robot : int or None
+        Team-order index of the robot this agent controls (None in shared mode).
+    budget : int, optional
+        Samples expanded per cycle (default: the robot's or the planner's setting).
+    alpha : float, optional
+        Correction gain (default: the scenario's).
+    seed : int, optional
+        Team seed of S(k) (default: the scenario's).
+    """
+
+    def __init__(self, team: Team, robot: int | None = None, *, budget: int | None = None,
+                 alpha: float | None = None, seed: int | None = None) -> None:
+        self.team = team
+        sc = team.scenario
+        self.robot = robot
+        pl = sc.planner
+        if budget is None:
+            budget = pl.samples_per_cycle
+            if robot is not None:
+                own = sc.robots[team.order[robot]].samples_per_cycle
+                budget = own if own is not None else budget
+        self.budget = int(budget)
+        self.alpha = float(pl.alpha if alpha is None else alpha)
+        self.seed = int(sc.seed if seed is None else seed)
+        self.cycle_s = sc.timing.cycle_s
+        self.horizon_nodes = max(1, int(round(pl.horizon_s / self.cycle_s)))
+        self.lazy_nodes = int(round(pl.lazy_check_s / self.cycle_s))
+        self.stages = plan_stages(team)
+        self.stage_index = 0
+        self.arrived = False
+        self.k = 0
+        self.safety_count = 0
+        self.tick = 0
+        self.events: list[tuple[int, str]] = []
+        self.tree_reached: dict[int, int] = {}
+        self.stage_reached: dict[int, int] = {}
+        self.committed_fp = 0
+        self.fp_history: dict[int, int] = {}
+        self._x0 = team.initial_states()
+        self._hold = [Team.safety_reference(x) for x in self._x0]
+        self._enter_stage(0, self._x0, tick=0)
+        self.expand(pl.initial_samples)
+        self.committed_fp = self.tree.fingerprint()
+
+    # -- stage set-up ---------------------------------------------------------------------
+    @property
+    def stage(self) -> StagePlan:
+        return self.stages[self.stage_index]
+
+    def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
+        self.stage_index = si
+        st = self.stages[si]
+        f = st.formation
+        self.tm = self.team.kernel_tuple(st.activeA, st.activeG)
+        nx = 12 * st.activeA.size + 5 * st.activeG.size
+        self.tree = Tree(f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes)
+        self._bufC = np.empty((self.horizon_nodes, f.dim))
+        self._bufH = np.empty(self.horizon_nodes)
+        self._bufX = np.empty((self.horizon_nodes, nx))
+        tmA = self.tm
+        sc = self.team.scenario
+
+        def free(c: np.ndarray) -> bool:
+            ra, rg = f.references(c, 0.0)
+            return bool(refs_free(ra, rg, tmA))
+
+        self.sampler = Sampler(
+            self.seed + 7919 * si, f.lo, f.hi, free, mode=sc.planner.sampler,
+            goal=st.goal_sample(), goal_bias=sc.planner.goal_bias,
+        )
+        self._reset_root(team_x, tick)
+
+    def _pack(self, team_x: list[np.ndarray]) -> np.ndarray:
+        st = self.stage
+        return np.concatenate([team_x[t] for t in st.active]) if st.active.size else np.zeros(0)
+
+    def _unpack(self, flat: np.ndarray) -> list[np.ndarray | None]:
+        out: list[np.ndarray | None] = [None] * self.team.n
+        st = self.stage
+        o = 0
+        for t in st.activeA:
+            out[t] = flat[o : o + 12]
+            o += 12
+        for t in st.activeG:
+            out[t] = flat[o : o + 5]
+            o += 5
+        return out
+
+    def _reset_root(self, team_x: list[np.ndarray], tick: int) -> None:
+        st = self.stage
+        x = self._pack(team_x)
+        pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
+        pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
+        c = st.formation.centre_of(pa, pg)
+        h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
+        self.tree.set_root(c, h, x, tick, self.k, float(st.cost_to_go(c)[0]))
+
+    # -- Alg. 1 ---------------------------------------------------------------------------
+    def expand(self, n_samples: int) -> None:
+        """Alg. 1 for samples k+1 .. k+n_samples; k advances even when the tree is full."""
+        st = self.stage
+        f = st.formation
+        tree = self.tree
+        for _ in range(n_samples):
+            self.k += 1
+            if tree.full:
+                continue
+            s = self.sampler(self.k)
+            near = tree.nearest(s)
+            m = expand_segment(
+                tree.C[near], float(tree.H[near]), tree.X[near], s, st.goal_c, st.goal_r_tree,
+                f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes, f.gain, f.speed,
+                EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX,
+            )
+            if m:
+                C = self._bufC[:m]
+                slots = tree.add_nodes(near, C, self._bufH[:m], self._bufX[:m], self.k, 0,
+                                       st.cost_to_go(C))
+                if self.stage_index not in self.tree_reached and tree.hgoal[slots[-1]] == 0.0:
+                    self.tree_reached[self.stage_index] = self.tick
+
+    # -- Alg. 2 ---------------------------------------------------------------------------
+    def node_refs(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.stage.formation.references(self.tree.C[slot], float(self.tree.H[slot]))
+
+    def cycle(self, tick: int, team_meas: list[np.ndarray | None], k_others: list[int]) -> CycleResult:
+        """One iteration of Alg. 2 at ``tick`` (team-order measured states, None = missing)."""
+        t0 = time.perf_counter()
+        self.tick = tick
+        events: list[str] = []
+        k_team = min([self.k, *k_others])
+        tree = self.tree
+        tree.cut_to_k(k_team)
+        self.k = k_team
+        if not self.arrived and tree.tick[tree.root] != tick:
+            raise RuntimeError(f"tree root at tick {tree.tick[tree.root]}, cycle at {tick}")
+        pred = self._unpack(tree.X[tree.root].copy())
+        team_x: list[np.ndarray] = []
+        for t in range(self.team.n):
+            m = team_meas[t]
+            if m is None:
+                p = pred[t]
+                m = p if p is not None else self._x0[t]
+            team_x.append(np.asarray(m, dtype=np.float64))
+        st = self.stage
+        # -- stage switch on the root (shared data) --
+        if not self.arrived and tree.hgoal[tree.root] == 0.0:
+            self.stage_reached[st.index] = tick
+            events.append(f"stage {st.stage.name} reached")
+            if st.index + 1 < len(self.stages):
+                self._enter_stage(st.index + 1, team_x, tick)
+                events.append(f"stage {self.stage.stage.name} begins")
+                self.expand(self.team.scenario.planner.initial_samples)
+                k_team = self.k
+                tree = self.tree
+                st = self.stage
+                pred = self._unpack(tree.X[tree.root].copy())
+            else:
+                self.arrived = True
+                events.append("final goal reached by the plan")
+        refA = np.array([h for h in self._hold[: self.team.nA]]).reshape(self.team.nA, 4)
+        refG = np.array([h for h in self._hold[self.team.nA :]]).reshape(self.team.nG, 3)
+        safety = False
+        if self.arrived:
+            pred = [None] * self.team.n  # the plan has ended: nothing left to predict
+            ra, rg = self.node_refs(tree.root)
+            refA[st.activeA] = ra
+            refG[st.activeG - self.team.nA] = rg
+        else:
+            x_meas = self._pack(team_x)
+            path = self._checked_path(x_meas, team_x, pred)
+            if len(path) < 2:
+                safety = True
+                self.safety_count += 1
+                events.append("safety action")
+                ra = np.array([Team.safety_reference(team_x[t]) for t in st.activeA]).reshape(-1, 4)
+                rg = np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3)
+                refA[st.activeA] = ra
+                refG[st.activeG - self.team.nA] = rg
+                xn = np.empty_like(x_meas)
+                posA = np.empty((st.activeA.size, 3))
+                posG = np.empty((st.activeG.size, 2))
+                relaxed = np.zeros(st.active.size + 3, dtype=np.bool_)
+                floor = np.zeros(st.active.size + 3)
+                team_cycle(x_meas, ra, rg, st.activeA.size, st.activeG.size, self.tm, np.zeros(3),
+                           False, posA, posG, relaxed, floor, xn)
+                after = list(team_x)
+                for t, xs in zip(st.active, self._split(xn), strict=True):
+                    after[t] = xs
+                self._reset_root(after, tick + 1)
+            else:
+                ra, rg = self._corrected_refs(path[1], team_x, pred)
+                refA[st.activeA] = ra
+                refG[st.activeG - self.team.nA] = rg
+                tree.prune_to_subtree(path[1])
+        self.committed_fp = self.tree.fingerprint()
+        self.fp_history[tick] = self.committed_fp
+        t1 = time.perf_counter()
+        if not self.arrived:
+            self.expand(self.budget)
+        t2 = time.perf_counter()
+        for e in events:
+            self.events.append((tick, e))
+        return CycleResult(
+            tick=tick, refA=refA, refG=refG, safety=safety, k_team=k_team, stage=st.index,
+            arrived=self.arrived, prediction=pred, plan_ms=1e3 * (t1 - t0),
+            expand_ms=1e3 * (t2 - t1), events=events,
+        )
+
+    def _split(self, flat: np.ndarray) -> list[np.ndarray]:
+        st = self.stage
+        out = []
+        o = 0
+        for _ in st.activeA:
+            out.append(flat[o : o + 12].copy())
+            o += 12
+        for _ in st.activeG:
+            out.append(flat[o : o + 5].copy())
+            o += 5
+        return out
+
+    def _correction(self, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        st = self.stage
+        a = self.alpha
+
+        def corr(t: int) -> np.ndarray:
+            e = Team.project(pred[t]) - Team.project(team_x[t])
+            e[-1] = math.atan2(math.sin(e[-1]), math.cos(e[-1]))
+            return a * e
+
+        ca = np.array([corr(t) for t in st.activeA]).reshape(-1, 4)
+        cg = np.array([corr(t) for t in st.activeG]).reshape(-1, 3)
+        return ca, cg
+
+    def _corrected_refs(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        ra, rg = self.node_refs(slot)
+        if self.alpha == 0.0:
+            return ra, rg
+        ca, cg = self._correction(team_x, pred)
+        ra2 = ra + ca
+        rg2 = rg + cg
+        # Alg. 2 lines 10-11: drop the correction of a robot whose reference leaves W_free
+        mA = np.empty(ra2.shape[0], dtype=np.bool_)
+        mG = np.empty(rg2.shape[0], dtype=np.bool_)
+        refs_free_mask(ra2, rg2, self.tm, mA, mG)
+        ra2[~mA] = ra[~mA]
+        rg2[~mG] = rg[~mG]
+        return ra2, rg2
+
+    def _checked_path(self, x_meas: np.ndarray, team_x, pred) -> list[int]:
+        """Best path after the lazy check (may remove infeasible subtrees)."""
+        tree = self.tree
+        st = self.stage
+        for _ in range(16):
+            best = tree.best_node()
+            path = tree.path_to(best)
+            if len(path) < 2 or self.lazy_nodes == 0:
+                return path
+            steps = path[1 : 1 + self.lazy_nodes]
+            L = len(steps)
+            refsA = np.empty((L, st.activeA.size, 4))
+            refsG = np.empty((L, st.activeG.size, 3))
+            for j, s in enumerate(steps):
+                if j == 0:
+                    refsA[0], refsG[0] = self._corrected_refs(s, team_x, pred)
+                else:
+                    refsA[j], refsG[j] = self.node_refs(s)
+            out = np.empty((L, x_meas.size))
+            r0A, r0G = self.node_refs(tree.root)
+            bad = check_path(x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size,
+                             self.tm, L, out)
+            if bad >= L:
+                return path
+            tree.remove_subtree(steps[bad])
+        return [tree.root]

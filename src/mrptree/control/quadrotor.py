@@ -1,0 +1,199 @@
+"""Quadrotor stabilizing law ``u = u_hover + K (x_d - x)`` (paper Eq. 11).
+
+The gain ``K`` (4 x 12) is a discrete-time LQR designed on the model itself: the
+right-hand side of :mod:`mrptree.models.quadrotor` is linearised about hover by central
+differences, discretised with a zero-order hold at the inner-loop step, and the discrete
+algebraic Riccati equation is solved with SciPy. The law adds
+
+* gravity feed-forward: the hover rotor speed, raised by ``1/sqrt(cos phi cos theta)``
+  so that a tilted vehicle still holds its weight (thrust grows with omega^2);
+* yaw invariance: position and velocity errors are rotated into the yaw frame, so the
+  gain designed at psi = 0 holds at any heading;
+* tilt and speed limits: the horizontal position error is saturated at
+  ``max_position_error_m`` and the velocity error at ``max_velocity_error_m_s``, which
+  bounds the commanded tilt; thrust is bounded by the rotor-speed limits in the model.
+
+Reference ``r = [x_d, y_d, z_d, psi_d]``; desired state ``[x_d, y_d, z_d, 0, 0, 0, 0, 0,
+psi_d, 0, 0, 0]`` as in the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+
+from mrptree.models.quadrotor import NU, NX, Quadrotor, QuadrotorParams
+
+
+@dataclass(frozen=True)
+class QuadrotorControllerParams:
+    """LQR weights and limits of the quadrotor law."""
+
+    position_weight: float = 4.0
+    altitude_weight: float = 8.0
+    velocity_weight: float = 1.0
+    attitude_weight: float = 2.0
+    yaw_weight: float = 1.0
+    rate_weight: float = 0.05
+    thrust_input_weight: float = 2e-4
+    torque_input_weight: float = 1e-3
+    max_position_error_m: float = 1.5
+    max_altitude_error_m: float = 1.0
+    max_velocity_error_m_s: float = 2.0
+    max_tilt_rad: float = 0.6
+    """Above this tilt the attitude error dominates: position terms are scaled down."""
+
+
+def linearize_hover(params: QuadrotorParams, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time Jacobians ``(A, B)`` of the quadrotor about hover at the origin."""
+    model = Quadrotor(params)
+    x0 = np.zeros(NX)
+    u0 = model.hover_input()
+    A = np.empty((NX, NX))
+    B = np.empty((NX, NU))
+    for i in range(NX):
+        d = np.zeros(NX)
+        d[i] = eps
+        A[:, i] = (model.rhs(x0 + d, u0) - model.rhs(x0 - d, u0)) / (2 * eps)
+    for j in range(NU):
+        d = np.zeros(NU)
+        d[j] = eps * 100.0
+        B[:, j] = (model.rhs(x0, u0 + d) - model.rhs(x0, u0 - d)) / (2 * eps * 100.0)
+    return A, B
+
+
+def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation via the matrix exponential."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+@lru_cache(maxsize=64)
+def _lqr_gain_cached(params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float):
+    A, B = linearize_hover(params)
+    Ad, Bd = zoh_discretize(A, B, dt)
+    c = cparams
+    Q = np.diag(
+        [c.position_weight] * 2
+        + [c.altitude_weight]
+        + [c.velocity_weight] * 3
+        + [c.attitude_weight] * 2
+        + [c.yaw_weight]
+        + [c.rate_weight] * 3
+    )
+    R = np.diag([c.thrust_input_weight] + [c.torque_input_weight] * 3)
+    S = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    K = np.linalg.solve(R + Bd.T @ S @ Bd, Bd.T @ S @ Ad)
+    K.setflags(write=False)
+    return K
+
+
+def lqr_gain(params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float) -> np.ndarray:
+    """Discrete LQR gain (4 x 12) for the inner-loop step ``dt``; cached."""
+    return _lqr_gain_cached(params, cparams, float(dt))
+
+
+@njit(cache=True)
+def quad_control(x, ref, K, C, out):  # pragma: no cover - compiled
+    """Control law for one quadrotor. ``C`` packs [hover_speed, max_pos_err, max_alt_err,
+    max_vel_err, max_tilt]; ``K`` is (4, 12). Writes u (4,) into ``out``."""
+    psi = x[8]
+    c = math.cos(psi)
+    s = math.sin(psi)
+    ex_w = ref[0] - x[0]
+    ey_w = ref[1] - x[1]
+    ez = ref[2] - x[2]
+    # rotate the horizontal error into the yaw frame, then saturate it
+    ex = c * ex_w + s * ey_w
+    ey = -s * ex_w + c * ey_w
+    nrm = math.sqrt(ex * ex + ey * ey)
+    if nrm > C[1]:
+        ex *= C[1] / nrm
+        ey *= C[1] / nrm
+    ez = min(max(ez, -C[2]), C[2])
+    vx = c * x[3] + s * x[4]
+    vy = -s * x[3] + c * x[4]
+    e = np.empty(12)
+    e[0] = ex
+    e[1] = ey
+    e[2] = ez
+    vm = C[3]
+    e[3] = min(max(-vx, -vm), vm)
+    e[4] = min(max(-vy, -vm), vm)
+    e[5] = min(max(-x[5], -vm), vm)
+    tilt = max(abs(x[6]), abs(x[7]))
+    scale = 1.0
+    if tilt > C[4]:
+        scale = C[4] / tilt
+    for i in range(6):
+        e[i] *= scale
+    e[6] = -x[6]
+    e[7] = -x[7]
+    dpsi = ref[3] - psi
+    dpsi = math.atan2(math.sin(dpsi), math.cos(dpsi))
+    e[8] = dpsi
+    e[9] = -x[9]
+    e[10] = -x[10]
+    e[11] = -x[11]
+    for i in range(4):
+        acc = 0.0
+        for j in range(12):
+            acc += K[i, j] * e[j]
+        out[i] = acc
+    cc = max(math.cos(x[6]) * math.cos(x[7]), 0.5)
+    out[0] += C[0] / math.sqrt(cc)
+
+
+@njit(cache=True)
+def _quad_control_batch(x, ref, K, C, out):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        quad_control(x[i], ref[i], K[i], C[i], out[i])
+
+
+@dataclass(frozen=True)
+class QuadrotorController:
+    """The quadrotor law for one parameter set and inner-loop step ``dt``."""
+
+    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    cparams: QuadrotorControllerParams = field(default_factory=QuadrotorControllerParams)
+    dt: float = 0.02
+
+    @property
+    def K(self) -> np.ndarray:
+        return lqr_gain(self.params, self.cparams, self.dt)
+
+    @property
+    def packed(self) -> np.ndarray:
+        c = self.cparams
+        return np.array(
+            [
+                self.params.hover_rotor_speed_rad_s,
+                c.max_position_error_m,
+                c.max_altitude_error_m,
+                c.max_velocity_error_m_s,
+                c.max_tilt_rad,
+            ]
+        )
+
+    def __call__(self, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """``u`` for states ``x`` (..., 12) and references ``ref`` (..., 4)."""
+        x = np.asarray(x, dtype=np.float64)
+        ref = np.asarray(ref, dtype=np.float64)
+        batch = np.broadcast_shapes(x.shape[:-1], ref.shape[:-1])
+        xb = np.ascontiguousarray(np.broadcast_to(x, (*batch, NX)).reshape(-1, NX))
+        rb = np.ascontiguousarray(np.broadcast_to(ref, (*batch, 4)).reshape(-1, 4))
+        n = xb.shape[0]
+        K = np.ascontiguousarray(np.broadcast_to(self.K, (n, NU, NX)))
+        C = np.ascontiguousarray(np.broadcast_to(self.packed, (n, 5)))
+        out = np.empty((n, NU))
+        _quad_control_batch(xb, rb, K, C, out)
+        return out.reshape(*batch, NU)

@@ -1,0 +1,175 @@
+"""Reference generators (paper Sec. 5.3): formations whose centres S(k) samples.
+
+A generator maps a point ``c`` of the sample space (dimension D) to every active robot's
+reference. Each robot's reference position is affine in the centre,
+``p_ref_i = S_i c + b_i`` (``S_i`` is 3 x D for UAVs, 2 x D for UGVs), and its heading is
+fixed (UAVs) or follows the direction of the centre's motion (UGVs). This covers
+
+* ``separate``: one group's circle; the centre is (x, y, z) for a UAV group, (x, y)
+  for a UGV group;
+* ``air-ground``: one shared (x, y) centre; UGVs on their ground circle, UAVs on their
+  circle at a fixed altitude above it;
+* a per-robot generator (no formation) is the same structure with D = sum of the robots'
+  dimensions and one block per robot (``per_robot``).
+
+The team distance of Eq. 20 is ``d = sum_i ||p_ref_i(c1) - p_ref_i(c2)||``, which for
+these generators is ``sum_g w_g ||c1_g - c2_g||`` over blocks ``g`` of the centre
+(``metric_groups``): exact, and what the nearest-neighbour index uses.
+The centre moves toward the sample by the first-order model ``c' = k (s - c)`` with a
+speed limit, discretised at the planner cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Formation:
+    """Affine formation map for the active robots of one stage.
+
+    Attributes
+    ----------
+    dim : int
+        D, the dimension of the sample space.
+    SA, bA : (nA, 3, D), (nA, 3)    UAV reference positions ``SA @ c + bA``.
+    yawA : (nA,)                    UAV reference yaw (rad).
+    SG, bG : (nG, 2, D), (nG, 2)    UGV reference positions.
+    lo, hi : (D,)                   sample box.
+    speed, gain : float             centre speed limit (m/s) and first-order gain (1/s).
+    metric_groups : list of (a, b, w)   Eq. 20 as a weighted sum of block norms.
+    radius : float                  largest formation radius (m).
+    """
+
+    dim: int
+    SA: np.ndarray
+    bA: np.ndarray
+    yawA: np.ndarray
+    SG: np.ndarray
+    bG: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    speed: float
+    gain: float
+    metric_groups: tuple[tuple[int, int, float], ...]
+    radius: float
+
+    @property
+    def nA(self) -> int:
+        return int(self.SA.shape[0])
+
+    @property
+    def nG(self) -> int:
+        return int(self.SG.shape[0])
+
+    def references(self, c: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-robot references for centre ``c``: (nA, 4) [x,y,z,yaw], (nG, 3) [x,y,psi]."""
+        c = np.asarray(c, dtype=np.float64)
+        ra = np.empty((self.nA, 4))
+        ra[:, :3] = self.SA @ c + self.bA
+        ra[:, 3] = self.yawA
+        rg = np.empty((self.nG, 3))
+        rg[:, :2] = self.SG @ c + self.bG
+        rg[:, 2] = heading
+        return ra, rg
+
+    def centre_of(self, pa: np.ndarray, pg: np.ndarray) -> np.ndarray:
+        """Least-squares centre that best places the robots at positions pa (nA,3), pg (nG,2)."""
+        rows = [self.SA.reshape(-1, self.dim), self.SG.reshape(-1, self.dim)]
+        rhs = [(np.asarray(pa) - self.bA).reshape(-1), (np.asarray(pg) - self.bG).reshape(-1)]
+        M = np.concatenate(rows)
+        y = np.concatenate(rhs)
+        c, *_ = np.linalg.lstsq(M, y, rcond=None)
+        return np.clip(c, self.lo, self.hi)
+
+    def distance(self, c1: np.ndarray, c2: np.ndarray) -> float:
+        """Eq. 20 between two centres."""
+        d = np.asarray(c1) - np.asarray(c2)
+        return float(sum(w * np.linalg.norm(d[a:b]) for a, b, w in self.metric_groups))
+
+
+def circle_offsets(n: int, radius: float, phase: float) -> np.ndarray:
+    """Slots of n robots on a circle (n, 2); a single robot sits at the centre."""
+    if n == 1:
+        return np.zeros((1, 2))
+    ang = phase + 2.0 * math.pi * np.arange(n) / n
+    return radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+
+def build_formation(
+    mode: str,
+    uav_groups: list[tuple[int, float, float, float | None, float]],
+    ugv_groups: list[tuple[int, float, float]],
+    size: tuple[float, float, float],
+    *,
+    speed: float,
+    gain: float,
+    sample_altitude: tuple[float, float] | None = None,
+) -> Formation:
+    """Formation for one stage.
+
+    ``uav_groups``: list of (count, radius, phase, altitude, yaw); ``ugv_groups``: list of
+    (count, radius, phase). ``separate`` mode supports one group (the stage's moving group);
+    ``air-ground`` supports one UGV group and any UAV groups above it.
+    """
+    sx, sy, sz = size
+    nA = sum(g[0] for g in uav_groups)
+    nG = sum(g[0] for g in ugv_groups)
+    offA = [circle_offsets(g[0], g[1], g[2]) for g in uav_groups]
+    offG = [circle_offsets(g[0], g[1], g[2]) for g in ugv_groups]
+    radius = max([g[1] if g[0] > 1 else 0.0 for g in uav_groups + ugv_groups] or [0.0])
+    margin = radius + 0.5
+    if mode == "separate" and nG == 0:
+        D = 3
+        SA = np.broadcast_to(np.eye(3), (nA, 3, 3)).copy()
+        bA = np.zeros((nA, 3))
+        bA[:, :2] = np.concatenate(offA)
+        SG = np.zeros((0, 2, 3))
+        bG = np.zeros((0, 2))
+        zlo, zhi = sample_altitude or (1.0, sz - 1.0)
+        lo = np.array([margin, margin, zlo])
+        hi = np.array([sx - margin, sy - margin, zhi])
+        weights = ((0, 3, float(nA)),)
+    elif mode == "separate" and nA == 0:
+        D = 2
+        SA = np.zeros((0, 3, 2))
+        bA = np.zeros((0, 3))
+        SG = np.broadcast_to(np.eye(2), (nG, 2, 2)).copy()
+        bG = np.concatenate(offG)
+        lo = np.array([margin, margin])
+        hi = np.array([sx - margin, sy - margin])
+        weights = ((0, 2, float(nG)),)
+    elif mode == "air-ground":
+        D = 2
+        SA = np.zeros((nA, 3, 2))
+        SA[:, 0, 0] = 1.0
+        SA[:, 1, 1] = 1.0
+        bA = np.zeros((nA, 3))
+        if nA:
+            bA[:, :2] = np.concatenate(offA)
+            bA[:, 2] = np.concatenate([np.full(g[0], g[3] or 2.0) for g in uav_groups])
+        SG = np.broadcast_to(np.eye(2), (nG, 2, 2)).copy()
+        bG = np.concatenate(offG) if nG else np.zeros((0, 2))
+        lo = np.array([margin, margin])
+        hi = np.array([sx - margin, sy - margin])
+        weights = ((0, 2, float(nA + nG)),)
+    else:
+        raise ValueError(f"formation mode {mode!r} needs one moving group (got {nA} UAVs, {nG} UGVs)")
+    yawA = np.concatenate([np.full(g[0], g[4]) for g in uav_groups]) if nA else np.zeros(0)
+    return Formation(
+        dim=D,
+        SA=np.ascontiguousarray(SA, dtype=np.float64),
+        bA=np.ascontiguousarray(bA, dtype=np.float64),
+        yawA=np.ascontiguousarray(yawA, dtype=np.float64),
+        SG=np.ascontiguousarray(SG, dtype=np.float64),
+        bG=np.ascontiguousarray(bG, dtype=np.float64),
+        lo=lo,
+        hi=hi,
+        speed=float(speed),
+        gain=float(gain),
+        metric_groups=weights,
+        radius=float(radius),
+    )

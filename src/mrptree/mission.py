@@ -1,0 +1,94 @@
+"""Mission stages (paper Sec. 5.4): search, then rescue, each with its goal region.
+
+A stage names the groups that move in the tree, its goal disc and its formation mode.
+The *search* stage puts only the UAV group in the tree and ends when the executed plan
+(the tree's root) brings the UAV formation centre into the UGVs' region; the *rescue*
+stage puts the whole team in air-ground formation and ends when the root's centre is in
+the base region. The mission is complete when every robot is inside the last region.
+Stage decisions read only the tree root (shared by every robot), never local data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrptree.formation import Formation, build_formation
+from mrptree.scenario import Scenario, Stage
+from mrptree.team import Team
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    index: int
+    stage: Stage
+    activeA: np.ndarray
+    """Team-order indices of the UAVs in the tree."""
+    activeG: np.ndarray
+    formation: Formation
+    goal_c: np.ndarray
+    goal_r_tree: float
+    """Radius within which the formation centre counts as at the goal."""
+    goal_r: float
+    """Radius of the region every robot must be in."""
+
+    @property
+    def active(self) -> np.ndarray:
+        return np.concatenate([self.activeA, self.activeG])
+
+    def goal_sample(self) -> np.ndarray:
+        g = np.empty(self.formation.dim)
+        g[:2] = self.goal_c
+        if self.formation.dim == 3:
+            g[2] = 0.5 * (self.formation.lo[2] + self.formation.hi[2])
+        return g
+
+    def cost_to_go(self, C: np.ndarray) -> np.ndarray:
+        """Euclidean cost-to-go of centres ``C`` (m, D) to the goal disc (0 inside)."""
+        d = np.linalg.norm(np.atleast_2d(C)[:, :2] - self.goal_c, axis=1)
+        return np.maximum(d - self.goal_r_tree, 0.0)
+
+
+def plan_stages(team: Team) -> list[StagePlan]:
+    sc: Scenario = team.scenario
+    out = []
+    for si, st in enumerate(sc.mission.stages):
+        groups = [sc.group(g) for g in st.groups]
+        activeA: list[int] = []
+        activeG: list[int] = []
+        uav_groups = []
+        ugv_groups = []
+        for g in groups:
+            members = [t for t, i in enumerate(team.order) if sc.robots[i].group == g.name]
+            (activeA if g.type == "uav" else activeG).extend(members)
+            if g.type == "uav":
+                yaw = sc.robots[team.order[members[0]]].yaw_rad if members else 0.0
+                uav_groups.append((len(members), g.radius_m, g.phase_rad, g.altitude_m, yaw))
+            else:
+                ugv_groups.append((len(members), g.radius_m, g.phase_rad))
+        speed = min(g.speed_m_s for g in groups)
+        gain = min(g.gain_1_s for g in groups)
+        form = build_formation(
+            st.formation,
+            uav_groups,
+            ugv_groups,
+            tuple(sc.workspace.size_m),
+            speed=speed,
+            gain=gain,
+            sample_altitude=st.sample_altitude_m,
+        )
+        r_tree = max(st.goal.radius_m - form.radius - 0.5, 0.25 * st.goal.radius_m)
+        out.append(
+            StagePlan(
+                index=si,
+                stage=st,
+                activeA=np.asarray(activeA, dtype=np.int64),
+                activeG=np.asarray(activeG, dtype=np.int64),
+                formation=form,
+                goal_c=np.asarray(st.goal.center_m, dtype=np.float64),
+                goal_r_tree=float(r_tree),
+                goal_r=float(st.goal.radius_m),
+            )
+        )
+    return out

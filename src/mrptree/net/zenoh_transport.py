@@ -1,0 +1,345 @@
+"""Zenoh transport (optional extra: ``pip install 'mrptree[zenoh]'``).
+
+Each robot opens one Zenoh session in *peer* mode, publishes its frames on
+``{key_prefix}/{team_id}/robot/{robot_id}`` and subscribes to ``{key_prefix}/{team_id}/robot/*``,
+dropping its own key. A recorder (``robot_id=None``) only subscribes. ``zenoh`` is imported
+lazily, so importing this module works without it.
+
+Discovery is explicit: multicast scouting is off by default, and each session is given the TCP
+endpoints to listen on and to connect to. The Zenoh 1.x configuration keys used (all checked
+against eclipse-zenoh 1.10)::
+
+    mode                        "peer" (default), "client" or "router"
+    listen/endpoints            ["tcp/0.0.0.0:7447"]           where this robot accepts sessions
+    connect/endpoints           ["tcp/10.0.0.2:7447", ...]     whom this robot dials
+    scouting/multicast/enabled  false                          no UDP multicast discovery
+    scouting/delay              0 (ms)                         set when connect endpoints are given
+    connect/retry               {period_init_ms: 50, period_max_ms: 1000,
+                                 period_increase_factor: 2}    redial a not-yet-started peer quickly
+
+Running across several machines
+-------------------------------
+*Full mesh of peers (no infrastructure).* Give every robot its own listen endpoint and the
+endpoints of all the others to connect to.
+Robots may start in any order: peers keep redialing (``connect/retry``). With peer-to-peer
+routing, data is *not* forwarded through a third peer, so each pair must be able to connect
+directly (gossip scouting, on by default in Zenoh, lets peers that know one common peer find each
+other). It is fine for both robots of a pair to dial each other::
+
+    # robot 0 on 10.0.0.10, robot 1 on 10.0.0.11, robot 2 on 10.0.0.12
+    ZenohTransport("alpha", 0, listen=["tcp/0.0.0.0:7447"],
+                   connect=["tcp/10.0.0.11:7447", "tcp/10.0.0.12:7447"])
+    ZenohTransport("alpha", 1, listen=["tcp/0.0.0.0:7447"],
+                   connect=["tcp/10.0.0.10:7447", "tcp/10.0.0.12:7447"])
+    ...
+
+*Through a router.* Start ``zenohd`` (the Zenoh router, e.g. ``zenohd -l tcp/0.0.0.0:7447``) on a
+machine everyone can reach and let each robot connect to it only, as a client
+(``mode="client", connect=["tcp/10.0.0.1:7447"]``) or as a peer. The router forwards the data;
+a recorder can attach to the same router with ``robot_id=None``.
+
+The same settings can come from a JSON5 file for other Zenoh tools; the equivalent of the first
+robot above is ``{mode: "peer", listen: {endpoints: ["tcp/0.0.0.0:7447"]}, connect: {endpoints:
+[...]}, scouting: {delay: 0, multicast: {enabled: false}}}``. Open ports (TCP 7447 here) in the
+robots' firewalls. Authentication of the content is done by the team key in
+:mod:`mrptree.net.messages`, not by Zenoh.
+
+Measured on loopback (eclipse-zenoh 1.10.2): opening a session with these settings takes about
+1.5 ms; with Zenoh's default ``scouting/delay`` a peer with connect endpoints waits about 500 ms
+in ``zenoh.open`` (with multicast on or off). In :func:`handshake` two or three peers have heard
+each other after one heartbeat period (the very first heartbeat usually precedes the link), i.e.
+about 50 ms at the default ``period_s``; the call returns after the 5 linger heartbeats, about
+0.3 s. A peer that dials one that is not up yet connects within ~60 ms of that peer starting,
+thanks to ``connect/retry`` (about 0.7 s with Zenoh's default 1 s initial retry period).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import re
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from mrptree.net.transport import Transport
+
+if TYPE_CHECKING:  # pragma: no cover
+    import zenoh
+
+__all__ = ["ZenohTransport", "handshake", "zenoh_config"]
+
+_log = logging.getLogger("mrptree.net")
+
+_MODES = ("peer", "client", "router")
+_KEY_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
+_INSTALL_HINT = (
+    "ZenohTransport needs the optional dependency eclipse-zenoh; "
+    "install it with: pip install 'mrptree[zenoh]'"
+)
+
+
+def _import_zenoh() -> Any:
+    try:
+        import zenoh
+    except ImportError as exc:
+        raise ImportError(_INSTALL_HINT) from exc
+    return zenoh
+
+
+def _endpoint_list(name: str, endpoints: Sequence[str]) -> list[str]:
+    if isinstance(endpoints, str):
+        raise TypeError(f"{name} must be a sequence of endpoint strings, not a single str")
+    out = [str(e) for e in endpoints]
+    for e in out:
+        if "/" not in e:
+            raise ValueError(f"{name} endpoint {e!r} is not of the form 'tcp/host:port'")
+    return out
+
+
+def zenoh_config(
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    multicast_scouting: bool = False,
+    mode: str = "peer",
+) -> zenoh.Config:
+    """Build a :class:`zenoh.Config` (see the module docstring for the keys set).
+
+    With no ``listen`` endpoints, Zenoh's default for the mode applies (a peer listens on
+    ``tcp/[::]:0``, an ephemeral port on all interfaces).
+    """
+    zenoh = _import_zenoh()
+    if mode not in _MODES:
+        raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+    listen_l = _endpoint_list("listen", listen)
+    connect_l = _endpoint_list("connect", connect)
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    if listen_l:
+        config.insert_json5("listen/endpoints", json.dumps(listen_l))
+    config.insert_json5("connect/endpoints", json.dumps(connect_l))
+    config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    if connect_l:
+        # Peers wait scouting/delay ms at open for scouted peers; we know whom to dial.
+        config.insert_json5("scouting/delay", "0")
+        config.insert_json5("connect/retry", json.dumps(_CONNECT_RETRY))
+    return config
+
+
+def _key_chunk(name: str, value: str) -> str:
+    if not isinstance(value, str) or not _KEY_CHUNK.match(value):
+        raise ValueError(f"{name} must be non-empty and use only [A-Za-z0-9_.-], got {value!r}")
+    return value
+
+
+class ZenohTransport:
+    """:class:`~mrptree.net.transport.Transport` over a Zenoh session (see module docstring).
+
+    Received payloads are queued by the subscriber callback (a Zenoh thread) in a thread-safe
+    queue of at most ``max_queue`` payloads (the oldest are dropped beyond, counted in
+    ``stats["overflow"]``). ``open_time_s`` is how long opening the session took.
+    """
+
+    def __init__(
+        self,
+        team_id: str,
+        robot_id: int | None,
+        *,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        multicast_scouting: bool = False,
+        mode: str = "peer",
+        key_prefix: str = "mrptree",
+        max_queue: int = 10_000,
+    ) -> None:
+        zenoh = _import_zenoh()
+        _key_chunk("team_id", team_id)
+        for chunk in key_prefix.split("/"):
+            _key_chunk("key_prefix", chunk)
+        if robot_id is not None and (type(robot_id) is not int or not 0 <= robot_id < 65536):
+            raise ValueError(f"robot_id must be None or an int in [0, 65536), got {robot_id!r}")
+        self.team_id = team_id
+        self.robot_id = robot_id
+        self.key_prefix = key_prefix
+        self._base = f"{key_prefix}/{team_id}/robot/"
+        self.publish_key = None if robot_id is None else f"{self._base}{robot_id}"
+        self.subscribe_key = f"{self._base}*"
+        self._own = None if robot_id is None else str(robot_id)
+        self._cond = threading.Condition()
+        self._queue: collections.deque[bytes] = collections.deque()
+        self._max_queue = int(max_queue)
+        self._closed = False
+        self.stats: dict[str, int] = {"published": 0, "received": 0, "own": 0, "overflow": 0}
+
+        config = zenoh_config(
+            listen=listen, connect=connect, multicast_scouting=multicast_scouting, mode=mode
+        )
+        t0 = time.perf_counter()
+        self._session = zenoh.open(config)
+        self.open_time_s = time.perf_counter() - t0
+        self._publisher = None
+        self._subscriber = None
+        try:
+            self._subscriber = self._session.declare_subscriber(self.subscribe_key, self._on_sample)
+            if self.publish_key is not None:
+                self._publisher = self._session.declare_publisher(
+                    self.publish_key,
+                    congestion_control=zenoh.CongestionControl.DROP,  # never block the loop
+                    express=True,  # no batching delay: one small frame per tick
+                )
+        except BaseException:
+            self.close()
+            raise
+        _log.debug("zenoh session for robot %s opened in %.1f ms", robot_id, 1e3 * self.open_time_s)
+
+    def _on_sample(self, sample: Any) -> None:
+        # Runs on a Zenoh thread; must never raise.
+        try:
+            key = str(sample.key_expr)
+            if self._own is not None and key.rsplit("/", 1)[-1] == self._own:
+                with self._cond:
+                    self.stats["own"] += 1
+                return
+            payload = sample.payload.to_bytes()
+            with self._cond:
+                if self._closed:
+                    return
+                if len(self._queue) >= self._max_queue:
+                    self._queue.popleft()
+                    self.stats["overflow"] += 1
+                self._queue.append(payload)
+                self.stats["received"] += 1
+                self._cond.notify_all()
+        except Exception:  # pragma: no cover - defensive
+            _log.exception("zenoh subscriber callback failed")
+
+    def publish(self, payload: bytes) -> None:
+        if self._closed:
+            raise RuntimeError("ZenohTransport is closed")
+        if self._publisher is None:
+            raise RuntimeError("this ZenohTransport is a recorder (robot_id=None); cannot publish")
+        self._publisher.put(bytes(payload))
+        self.stats["published"] += 1
+
+    def receive(self) -> list[bytes]:
+        with self._cond:
+            out = list(self._queue)
+            self._queue.clear()
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until at least one payload is queued (True) or ``timeout_s`` passes (False)."""
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: bool(self._queue) or self._closed, timeout=max(0.0, timeout_s)
+            ) and bool(self._queue)
+
+    def close(self) -> None:
+        """Undeclare the publisher and subscriber and close the session; idempotent."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+            self._queue.clear()
+            self._cond.notify_all()
+        for entity in (self._publisher, self._subscriber):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception as exc:  # pragma: no cover - best effort on shutdown
+                    _log.debug("zenoh undeclare failed: %s", exc)
+        self._publisher = None
+        self._subscriber = None
+        try:
+            self._session.close()
+        except Exception as exc:  # pragma: no cover
+            _log.debug("zenoh session close failed: %s", exc)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> ZenohTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def handshake(
+    transport: Transport,
+    make_heartbeat: Callable[[], bytes],
+    expect: Callable[[bytes], int | None],
+    peers: set[int],
+    *,
+    period_s: float = 0.05,
+    timeout_s: float = 30.0,
+    linger: int = 5,
+) -> set[int]:
+    """Announce ourselves until every robot in ``peers`` has been heard.
+
+    Publishes ``make_heartbeat()`` every ``period_s``; every received payload is passed to
+    ``expect``, which returns the sender's robot id (or ``None`` to ignore it). Once all of
+    ``peers`` are heard, ``linger`` more heartbeats are sent, one per period, so that peers that
+    only just subscribed hear us too; then the set of every id heard is returned. Payloads received
+    during the handshake are consumed. ``expect`` should accept state messages as well as
+    heartbeats: a peer that finished first may already be sending state.
+
+    ``peers`` must not contain the caller's own id (own messages are never received). Raises
+    ``TimeoutError`` naming the missing ids (also in its ``missing`` attribute) after
+    ``timeout_s``.
+    """
+    peers = set(peers)
+    own = getattr(transport, "robot_id", None)
+    if own is not None and own in peers:
+        raise ValueError(f"peers contains this transport's own robot id {own}")
+    if period_s <= 0:
+        raise ValueError("period_s must be > 0")
+    wait = getattr(transport, "wait", None)
+    heard: set[int] = set()
+    t_start = time.monotonic()
+    deadline = t_start + timeout_s
+    remaining_linger: int | None = None  # set once every peer is heard
+
+    def drain() -> None:
+        for payload in transport.receive():
+            sender = expect(payload)
+            if sender is not None:
+                heard.add(sender)
+
+    while True:
+        transport.publish(make_heartbeat())
+        if remaining_linger is not None:
+            remaining_linger -= 1
+            if remaining_linger <= 0:
+                drain()
+                return heard
+        next_beat = time.monotonic() + period_s
+        while True:
+            drain()
+            if remaining_linger is None and peers <= heard:
+                remaining_linger = linger
+                _log.debug(
+                    "handshake heard %s after %.3f s", sorted(heard), time.monotonic() - t_start
+                )
+                if remaining_linger <= 0:
+                    return heard
+            now = time.monotonic()
+            if remaining_linger is None and now >= deadline:
+                missing = sorted(peers - heard)
+                err = TimeoutError(
+                    f"handshake timed out after {timeout_s:g} s; no message from robots {missing}"
+                )
+                err.missing = set(missing)  # type: ignore[attr-defined]
+                raise err
+            if now >= next_beat:
+                break
+            pause = max(0.0, min(next_beat, deadline) - now)
+            if wait is not None:
+                wait(pause)
+            else:
+                time.sleep(min(pause, 0.005))

@@ -1,0 +1,451 @@
+"""Compiled team kernels: closed-loop propagation (reference -> K -> F) and feasibility.
+
+One call propagates *every* robot of the team through every integration step of an
+expansion (Alg. 1 lines 4-15), with the feasibility test of every step inside the same
+compiled loop. Kernels are ``@njit(cache=True)`` without ``fastmath`` so the results are
+bit-identical across runs and processes: every robot computes the same tree.
+
+The team is passed as a tuple ``tm`` of arrays (see :class:`mrptree.team.Team`):
+``(PA, KA, CA, radA, PG, CG, radG, boxes3, boxes2, size, consts)`` with
+``consts = [rho_uav, rho_ugv, rho_cross, pairs_all, dt, substeps, cycle, margin]``.
+The team state is flat: UAV states (nA x 12) then UGV states (nG x 5).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mrptree.control.car import car_control
+from mrptree.control.quadrotor import quad_control
+from mrptree.models.car import car_rk4
+from mrptree.models.quadrotor import quad_rk4
+from mrptree.world import box_distance2, box_distance3, point_free2, point_free3, sweep_violations
+
+BRUTE_FORCE_PAIRS = 24  # below this team size a double loop beats sort-and-sweep
+
+
+@njit(cache=True)
+def clearance3(p, boxes, size):  # pragma: no cover - compiled
+    """Distance from p to the nearest obstacle or workspace wall (negative outside)."""
+    c = np.inf
+    for a in range(3):
+        c = min(c, p[a], size[a] - p[a])
+    for b in range(boxes.shape[0]):
+        c = min(c, box_distance3(p, boxes[b]))
+    return c
+
+
+@njit(cache=True)
+def clearance2(x, y, boxes, size):  # pragma: no cover - compiled
+    c = min(x, size[0] - x, y, size[1] - y)
+    for b in range(boxes.shape[0]):
+        c = min(c, box_distance2(x, y, boxes[b]))
+    return c
+
+
+@njit(cache=True)
+def _pair_min(pos, rho, dims):  # pragma: no cover - compiled
+    """Smallest distance among pairs closer than rho (inf when none)."""
+    n = pos.shape[0]
+    if n < 2:
+        return np.inf
+    if n <= BRUTE_FORCE_PAIRS:
+        dmin = np.inf
+        for i in range(n):
+            for j in range(i + 1, n):
+                acc = 0.0
+                for d in range(dims):
+                    t = pos[i, d] - pos[j, d]
+                    acc += t * t
+                if acc < dmin:
+                    dmin = acc
+        dmin = np.sqrt(dmin)
+        return dmin if dmin < rho else np.inf
+    cnt, dmin = sweep_violations(pos, rho, dims, True, False)
+    return dmin if cnt > 0 else np.inf
+
+
+@njit(cache=True)
+def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
+    """Constraint slacks of a team state, written into ``slack`` (nA + nG + 3,).
+
+    ``slack[i]``: clearance of robot i minus its planning radius (body + margin);
+    the last three: the smallest same-type (UAV, UGV) and cross pair distance minus
+    rho, for pairs closer than rho (inf when every pair is farther than rho).
+    """
+    radA = tm[3]
+    radG = tm[6]
+    consts = tm[10]
+    for i in range(nA):
+        o = 12 * i
+        posA[i, 0] = x[o]
+        posA[i, 1] = x[o + 1]
+        posA[i, 2] = x[o + 2]
+        slack[i] = clearance3(posA[i], tm[7], tm[9]) - radA[i]
+    base = 12 * nA
+    for i in range(nG):
+        o = base + 5 * i
+        posG[i, 0] = x[o]
+        posG[i, 1] = x[o + 1]
+        slack[nA + i] = clearance2(x[o], x[o + 1], tm[8], tm[9]) - radG[i]
+    slack[nA + nG] = _pair_min(posA, consts[0], 3) - consts[0]
+    slack[nA + nG + 1] = _pair_min(posG, consts[1], 2) - consts[1]
+    dmin = np.inf
+    if consts[3] > 0.5:
+        r2 = consts[2] * consts[2]
+        for i in range(nA):
+            for j in range(nG):
+                dx = posA[i, 0] - posG[j, 0]
+                dy = posA[i, 1] - posG[j, 1]
+                d2 = dx * dx + dy * dy
+                if d2 < r2 and d2 < dmin:
+                    dmin = d2
+        if dmin < np.inf:
+            dmin = np.sqrt(dmin) - consts[2]
+    slack[nA + nG + 2] = dmin
+    return slack
+
+
+RELAX_FRACTION = 0.5
+"""A constraint whose slack at a segment's start is below this fraction of the margin
+(a root reset near an obstacle) is relaxed to its floor for that segment (hysteresis)."""
+
+PAIR_FLOOR = 0.5
+"""A pair that starts a segment closer than rho may not come closer than this * rho."""
+
+
+@njit(cache=True)
+def slack_floor(nA, nG, tm, floor):  # pragma: no cover - compiled
+    """Lowest slack allowed for a constraint already violated at a segment's start."""
+    margin = tm[10][7]
+    for i in range(nA + nG):
+        floor[i] = -margin
+    floor[nA + nG] = -(1.0 - PAIR_FLOOR) * tm[10][0]
+    floor[nA + nG + 1] = -(1.0 - PAIR_FLOOR) * tm[10][1]
+    floor[nA + nG + 2] = -(1.0 - PAIR_FLOOR) * tm[10][2]
+
+
+@njit(cache=True)
+def soft_ok(cur, relaxed, floor):  # pragma: no cover - compiled
+    """Every slack >= 0, except relaxed ones, which must stay above their floor.
+
+    ``relaxed[i]`` starts True for constraints violated, or nearly violated
+    (``RELAX_FRACTION``), at the start of a segment (a reset root measured inside or at
+    the edge of a margin because of noise or braking) and is cleared for good once the
+    constraint is met again; a robot that starts well clear may never enter a band.
+    """
+    for i in range(cur.shape[0]):
+        if cur[i] < 0.0:
+            if not relaxed[i] or cur[i] < floor[i]:
+                return False
+    for i in range(cur.shape[0]):
+        if cur[i] >= 0.0:
+            relaxed[i] = False
+    return True
+
+
+@njit(cache=True)
+def team_feasible(x, nA, nG, tm, posA, posG, relaxed, floor, cur):  # pragma: no cover
+    """Feasibility of a team state (Alg. 1 line 8 and Eq. 4).
+
+    Every robot at least its planning radius (body + margin) from every obstacle and
+    wall, and every constrained pair at least rho apart, with the start-of-segment
+    relaxation of :func:`soft_ok`.
+    """
+    team_slack(x, nA, nG, tm, posA, posG, cur)
+    return soft_ok(cur, relaxed, floor)
+
+
+@njit(cache=True)
+def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed, floor, out):  # pragma: no cover
+    """Propagate the team state ``x`` over one planner cycle with references held.
+
+    Each of ``substeps`` inner steps: u = K(r, x) for every robot, RK4 with wind ``wind``
+    on UAVs (zeros when planning), then the feasibility test when ``check``.
+    Returns False at the first infeasible step (``out`` then holds that state).
+    ``relaxed``/``floor`` carry the start-of-segment relaxation of :func:`soft_ok`.
+    """
+    PA = tm[0]
+    KA = tm[1]
+    CA = tm[2]
+    PG = tm[4]
+    CG = tm[5]
+    consts = tm[10]
+    dt = consts[4]
+    nsub = int(consts[5])
+    for i in range(x.shape[0]):
+        out[i] = x[i]
+    ua = np.empty(4)
+    ug = np.empty(2)
+    wg = np.zeros(2)
+    xi = np.empty(12)
+    xo = np.empty(12)
+    gi = np.empty(5)
+    go = np.empty(5)
+    cur = np.empty(nA + nG + 3)
+    base = 12 * nA
+    for _s in range(nsub):
+        for i in range(nA):
+            o = 12 * i
+            for m in range(12):
+                xi[m] = out[o + m]
+            quad_control(xi, refA[i], KA[i], CA[i], ua)
+            quad_rk4(xi, ua, wind, PA[i], dt, xo)
+            for m in range(12):
+                out[o + m] = xo[m]
+        for i in range(nG):
+            o = base + 5 * i
+            for m in range(5):
+                gi[m] = out[o + m]
+            car_control(gi, refG[i], PG[i], CG[i], ug)
+            car_rk4(gi, ug, wg, PG[i], dt, go)
+            for m in range(5):
+                out[o + m] = go[m]
+        if check and not team_feasible(out, nA, nG, tm, posA, posG, relaxed, floor, cur):
+            return False
+    return True
+
+
+@njit(cache=True)
+def formation_refs(c, heading, SA, bA, yawA, SG, bG, refA, refG):  # pragma: no cover
+    nA = SA.shape[0]
+    nG = SG.shape[0]
+    D = c.shape[0]
+    for i in range(nA):
+        for r in range(3):
+            acc = bA[i, r]
+            for d in range(D):
+                acc += SA[i, r, d] * c[d]
+            refA[i, r] = acc
+        refA[i, 3] = yawA[i]
+    for i in range(nG):
+        for r in range(2):
+            acc = bG[i, r]
+            for d in range(D):
+                acc += SG[i, r, d] * c[d]
+            refG[i, r] = acc
+        refG[i, 2] = heading
+
+
+@njit(cache=True)
+def refs_free(refA, refG, tm):  # pragma: no cover - compiled
+    """Alg. 1 line 8: every reference point lies in W_free."""
+    radA = tm[3]
+    radG = tm[6]
+    for i in range(refA.shape[0]):
+        if not point_free3(refA[i, :3], radA[i], tm[7], tm[9]):
+            return False
+    for i in range(refG.shape[0]):
+        if not point_free2(refG[i, 0], refG[i, 1], radG[i], tm[8], tm[9]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
+    """Clearance minus planning radius of every reference point (Alg. 1 line 8)."""
+    nA = refA.shape[0]
+    for i in range(nA):
+        out[i] = clearance3(refA[i, :3], tm[7], tm[9]) - tm[3][i]
+    for i in range(refG.shape[0]):
+        out[nA + i] = clearance2(refG[i, 0], refG[i, 1], tm[8], tm[9]) - tm[6][i]
+
+
+@njit(cache=True)
+def _start_relaxation(x0, nA, nG, tm, posA, posG):  # pragma: no cover - compiled
+    cur = np.empty(nA + nG + 3)
+    team_slack(x0, nA, nG, tm, posA, posG, cur)
+    floor = np.empty(nA + nG + 3)
+    slack_floor(nA, nG, tm, floor)
+    relaxed = cur < RELAX_FRACTION * tm[10][7]
+    return relaxed, floor
+
+
+@njit(cache=True)
+def _start_ref_relaxation(refA, refG, tm):  # pragma: no cover - compiled
+    n = refA.shape[0] + refG.shape[0]
+    cur = np.empty(n)
+    ref_slack(refA, refG, tm, cur)
+    floor = np.full(n, -tm[10][7])
+    return cur < RELAX_FRACTION * tm[10][7], floor
+
+
+STOP_CYCLES = 15
+"""Cycles of the stopping manoeuvre that every segment's last node must survive."""
+
+
+@njit(cache=True)
+def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
+    """True when the safety action from team state ``x0`` (UAVs hover, UGVs brake where
+    they are) stays feasible for ``n_cycles`` cycles: a leaf of the tree is never an
+    inevitable-collision state, so the safety action at a leaf is always safe."""
+    refA = np.empty((nA, 4))
+    refG = np.empty((nG, 3))
+    for i in range(nA):
+        o = 12 * i
+        refA[i, 0] = x0[o]
+        refA[i, 1] = x0[o + 1]
+        refA[i, 2] = x0[o + 2]
+        refA[i, 3] = x0[o + 8]
+    base = 12 * nA
+    for i in range(nG):
+        o = base + 5 * i
+        refG[i, 0] = x0[o]
+        refG[i, 1] = x0[o + 1]
+        refG[i, 2] = x0[o + 3]
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    x = x0.copy()
+    xn = np.empty(x0.shape[0])
+    wind = np.zeros(3)
+    for _ in range(n_cycles):
+        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, relaxed, floor, xn):
+            return False
+        for m in range(x.shape[0]):
+            x[m] = xn[m]
+    return True
+
+
+@njit(cache=True)
+def expand_segment(
+    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
+    out_c, out_h, out_x,
+):  # pragma: no cover - compiled
+    """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
+
+    The centre follows ``c' = gain (s - c)`` with speed limit ``vmax``, discretised at the
+    cycle; every cycle the team is propagated in closed loop (w = 0) and, if feasible and
+    the references are in W_free, a node (centre, heading, team state) is written.
+    Stops at the first infeasible step, when the centre reaches the sample (``eps``), or
+    when it enters the goal disc (``goal_c``, ``goal_r`` on the first two coordinates).
+    The segment is then trimmed back to its last node from which the safety action is
+    feasible (:func:`safe_stop`).
+    """
+    nA = SA.shape[0]
+    nG = SG.shape[0]
+    D = c0.shape[0]
+    cycle = tm[10][6]
+    c = c0.copy()
+    h = h0
+    x = x0.copy()
+    refA = np.empty((nA, 4))
+    refG = np.empty((nG, 3))
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    wind = np.zeros(3)
+    xn = np.empty(x0.shape[0])
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    formation_refs(c0, h0, SA, bA, yawA, SG, bG, refA, refG)
+    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm)
+    rcur = np.empty(nA + nG)
+    count = 0
+    for j in range(n_max):
+        dist = 0.0
+        for d in range(D):
+            dist += (s[d] - c[d]) ** 2
+        dist = math.sqrt(dist)
+        if dist <= eps:
+            break
+        step = min(gain * dist * cycle, vmax * cycle)
+        if nG > 0:
+            mx = 0.0
+            my = 0.0
+            for d in range(D):
+                mx += SG[0, 0, d] * (s[d] - c[d])
+                my += SG[0, 1, d] * (s[d] - c[d])
+            if mx * mx + my * my > 1e-18:
+                h = math.atan2(my, mx)
+        for d in range(D):
+            c[d] += (s[d] - c[d]) / dist * step
+        formation_refs(c, h, SA, bA, yawA, SG, bG, refA, refG)
+        ref_slack(refA, refG, tm, rcur)
+        if not soft_ok(rcur, rrelaxed, rfloor):
+            break
+        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, relaxed, floor, xn):
+            break
+        for d in range(D):
+            out_c[count, d] = c[d]
+        out_h[count] = h
+        for m in range(x.shape[0]):
+            out_x[count, m] = xn[m]
+            x[m] = xn[m]
+        count += 1
+        gd = (c[0] - goal_c[0]) ** 2 + (c[1] - goal_c[1]) ** 2
+        if gd <= goal_r * goal_r:
+            break
+    # trim the segment back to a node from which the safety action is feasible
+    tries = 0
+    while count > 0 and tries < 4:
+        if safe_stop(out_x[count - 1], nA, nG, tm, STOP_CYCLES):
+            return count
+        count = max(count - 1 - 2 * tries, 0)
+        tries += 1
+    return 0 if tries >= 4 else count
+
+
+@njit(cache=True)
+def check_path(
+    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, out_states
+):  # pragma: no cover - compiled
+    """Lazy check: propagate the measured team along given references (n_steps cycles).
+
+    Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
+    ``ref0A``/``ref0G`` are the root's references (start of the soft margin rule).
+    """
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    wind = np.zeros(3)
+    x = x0.copy()
+    xn = np.empty(x0.shape[0])
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm)
+    rcur = np.empty(nA + nG)
+    for j in range(n_steps):
+        ref_slack(refsA[j], refsG[j], tm, rcur)
+        if not soft_ok(rcur, rrelaxed, rfloor):
+            return j
+        if not team_cycle(x, refsA[j], refsG[j], nA, nG, tm, wind, True, posA, posG, relaxed,
+                          floor, xn):
+            return j
+        for m in range(x.shape[0]):
+            x[m] = xn[m]
+            out_states[j, m] = xn[m]
+    return n_steps
+
+
+@njit(cache=True)
+def node_hash(c, h, x, key, parent_key):  # pragma: no cover - compiled
+    """64-bit FNV-1a over the exact bits of a node (content, not storage slot)."""
+    hsh = np.uint64(0xCBF29CE484222325)
+    prime = np.uint64(0x100000001B3)
+    buf = np.empty(c.shape[0] + 1 + x.shape[0])
+    for i in range(c.shape[0]):
+        buf[i] = c[i]
+    buf[c.shape[0]] = h
+    for i in range(x.shape[0]):
+        buf[c.shape[0] + 1 + i] = x[i]
+    bits = buf.view(np.uint64)
+    for i in range(bits.shape[0]):
+        hsh = (hsh ^ bits[i]) * prime
+    hsh = (hsh ^ np.uint64(key)) * prime
+    hsh = (hsh ^ np.uint64(parent_key)) * prime
+    return hsh
+
+
+@njit(cache=True)
+def hash_nodes(C, H, X, keys, pkeys, out):  # pragma: no cover - compiled
+    for i in range(C.shape[0]):
+        out[i] = node_hash(C[i], H[i], X[i], keys[i], pkeys[i])
+
+
+@njit(cache=True)
+def refs_free_mask(refA, refG, tm, maskA, maskG):  # pragma: no cover - compiled
+    """Per-robot version of :func:`refs_free`."""
+    for i in range(refA.shape[0]):
+        maskA[i] = point_free3(refA[i, :3], tm[3][i], tm[7], tm[9])
+    for i in range(refG.shape[0]):
+        maskG[i] = point_free2(refG[i, 0], refG[i, 1], tm[6][i], tm[8], tm[9])

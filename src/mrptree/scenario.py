@@ -1,0 +1,472 @@
+"""Scenario files: TOML (or YAML) validated by a pydantic schema.
+
+A scenario names the workspace and obstacles, the robots (type, start, group, model and
+controller parameters), the groups and their formations, the mission stages and goal
+regions, the noise profile, the timing and the seed. See ``examples/`` and the README
+for the format. Every problem is reported as a :class:`~mrptree.errors.ScenarioError`
+whose message names the file, the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import fields as dc_fields
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from mrptree.control.car import CarControllerParams
+from mrptree.control.quadrotor import QuadrotorControllerParams
+from mrptree.errors import ScenarioError
+from mrptree.models.car import CarParams
+from mrptree.models.quadrotor import QuadrotorParams
+from mrptree.world import World
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PosFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class Obstacle(_Strict):
+    """Axis-aligned box, corners in metres."""
+
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Obstacle:
+        if any(a >= b for a, b in zip(self.min_m, self.max_m, strict=True)):
+            raise ValueError("every coordinate of min_m must be smaller than that of max_m")
+        return self
+
+
+class Workspace(_Strict):
+    size_m: tuple[PosFloat, PosFloat, PosFloat] = (30.0, 40.0, 5.0)
+    obstacles: list[Obstacle] = Field(default_factory=list)
+
+
+class Timing(_Strict):
+    cycle_s: PosFloat = 0.1
+    """Planner/communication cycle Delta T (paper: 0.1 s, 10 Hz)."""
+    control_dt_s: PosFloat = 0.02
+    """Inner-loop control and integration step; must divide cycle_s."""
+    max_duration_s: PosFloat = 300.0
+
+    @model_validator(mode="after")
+    def _divides(self) -> Timing:
+        n = self.cycle_s / self.control_dt_s
+        if abs(n - round(n)) > 1e-9 or round(n) < 1:
+            raise ValueError("control_dt_s must divide cycle_s into a whole number of steps")
+        return self
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.cycle_s / self.control_dt_s))
+
+
+NOISE_PROFILES: dict[str, dict[str, Any]] = {
+    "none": dict(
+        attitude_std_rad=0.0,
+        rate_std_rad_s=0.0,
+        position_walk_std_m=0.0,
+        velocity_walk_std_m_s=0.0,
+        walk_time_constant_s=20.0,
+        filter_time_constant_s=0.0,
+        wind_m_s=(0.0, 0.0, 0.0),
+    ),
+    # paper Sec. 5.4: Gaussian attitude/rate noise, ~5 m random walk, 5 m/s wind along X
+    "paper": dict(
+        attitude_std_rad=0.07,
+        rate_std_rad_s=0.28,
+        position_walk_std_m=5.0,
+        velocity_walk_std_m_s=0.5,
+        walk_time_constant_s=20.0,
+        filter_time_constant_s=0.05,
+        wind_m_s=(5.0, 0.0, 0.0),
+    ),
+    # paper's IMU noise and wind, with an RTK-GPS-class position error
+    "default": dict(
+        attitude_std_rad=0.07,
+        rate_std_rad_s=0.28,
+        position_walk_std_m=0.1,
+        velocity_walk_std_m_s=0.05,
+        walk_time_constant_s=20.0,
+        filter_time_constant_s=0.05,
+        wind_m_s=(5.0, 0.0, 0.0),
+    ),
+}
+
+
+class Noise(_Strict):
+    """Sensor noise and wind. ``profile`` sets every level; the other fields override it."""
+
+    profile: Literal["none", "default", "paper"] = "default"
+    attitude_std_rad: NonNegFloat | None = None
+    rate_std_rad_s: NonNegFloat | None = None
+    position_walk_std_m: NonNegFloat | None = None
+    """Stationary std of the Ornstein-Uhlenbeck position error."""
+    velocity_walk_std_m_s: NonNegFloat | None = None
+    walk_time_constant_s: PosFloat | None = None
+    filter_time_constant_s: NonNegFloat | None = None
+    """First-order smoothing filter on measurements (0 = no filter)."""
+    wind_m_s: Vec3 | None = None
+    """Wind velocity acting on UAVs (world frame)."""
+
+    def resolved(self) -> dict[str, Any]:
+        out = dict(NOISE_PROFILES[self.profile])
+        for k in out:
+            v = getattr(self, k)
+            if v is not None:
+                out[k] = v
+        return out
+
+
+class Planner(_Strict):
+    samples_per_cycle: Annotated[int, Field(ge=1, le=100000)] = 20
+    initial_samples: Annotated[int, Field(ge=0, le=1000000)] = 200
+    """Samples expanded before tick 0 (the robots plan before they move)."""
+    horizon_s: PosFloat = 3.0
+    """delta t of Alg. 1: the longest propagation of one expansion."""
+    alpha: NonNegFloat = 0.1
+    """Gain of the correction h (Eq. 21); 0 turns it off."""
+    sampler: Literal["philox", "halton"] = "philox"
+    goal_bias: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
+    max_nodes: Annotated[int, Field(ge=100)] = 50000
+    lazy_check_s: NonNegFloat = 1.0
+    """How far ahead the lazy check propagates the measured team along the path."""
+
+
+class Constraints(_Strict):
+    uav_rho_m: PosFloat = 1.0
+    ugv_rho_m: PosFloat = 1.2
+    pairs: Literal["same-type", "all"] = "same-type"
+    """``all`` also constrains UAV-UGV pairs (horizontal distance)."""
+
+
+class Group(_Strict):
+    name: str
+    type: Literal["uav", "ugv"]
+    formation: Literal["circle"] = "circle"
+    radius_m: PosFloat = 1.5
+    phase_rad: float = 0.0
+    speed_m_s: PosFloat = 1.0
+    """Speed limit of the formation centre."""
+    gain_1_s: PosFloat = 1.0
+    """First-order gain of the centre towards the sample."""
+    altitude_m: PosFloat | None = None
+    """UAV groups: flight altitude in air-ground formation."""
+
+
+class Robot(_Strict):
+    name: str
+    type: Literal["uav", "ugv"]
+    group: str
+    start: tuple[float, float] | tuple[float, float, float]
+    yaw_rad: float = 0.0
+    samples_per_cycle: Annotated[int, Field(ge=1)] | None = None
+    model: dict[str, Any] = Field(default_factory=dict)
+    controller: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _dims(self) -> Robot:
+        want = 3 if self.type == "uav" else 2
+        if len(self.start) != want:
+            raise ValueError(f"start of a {self.type} needs {want} coordinates")
+        return self
+
+
+class Goal(_Strict):
+    center_m: Vec2
+    radius_m: PosFloat
+
+
+class Stage(_Strict):
+    name: str
+    groups: list[str] = Field(min_length=1)
+    goal: Goal
+    formation: Literal["separate", "air-ground"] = "separate"
+    sample_altitude_m: tuple[NonNegFloat, NonNegFloat] | None = None
+    """UAV centre altitude range sampled in ``separate`` formation (default 1 m .. top - 1 m)."""
+
+
+class Mission(_Strict):
+    stages: list[Stage] = Field(min_length=1)
+
+
+class Scenario(_Strict):
+    name: str
+    description: str = ""
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    workspace: Workspace = Field(default_factory=Workspace)
+    timing: Timing = Field(default_factory=Timing)
+    noise: Noise = Field(default_factory=Noise)
+    planner: Planner = Field(default_factory=Planner)
+    constraints: Constraints = Field(default_factory=Constraints)
+    groups: list[Group] = Field(min_length=1)
+    robots: list[Robot] = Field(min_length=1)
+    mission: Mission
+
+    @field_validator("robots")
+    @classmethod
+    def _unique_names(cls, v: list[Robot]) -> list[Robot]:
+        seen: set[str] = set()
+        for r in v:
+            if r.name in seen:
+                raise ValueError(f"robot name {r.name!r} is used twice")
+            seen.add(r.name)
+        return v
+
+    # cross-field checks that need the world; errors carry their field path
+    def semantic_errors(self) -> list[tuple[str, str]]:
+        errs: list[tuple[str, str]] = []
+        world = self.world()
+        groups = {g.name: g for g in self.groups}
+        if len(groups) != len(self.groups):
+            errs.append(("groups", "group names must be unique"))
+        for i, r in enumerate(self.robots):
+            loc = f"robots[{i}]"
+            g = groups.get(r.group)
+            if g is None:
+                errs.append((f"{loc}.group", f"unknown group {r.group!r}; allowed: {sorted(groups)}"))
+            elif g.type != r.type:
+                errs.append((f"{loc}.group", f"group {g.name!r} is for {g.type}s, robot is a {r.type}"))
+            p = np.asarray(r.start, dtype=float)
+            rad = self.robot_params(i).radius_m
+            if not bool(world.in_bounds(p, rad)):
+                errs.append(
+                    (f"{loc}.start", f"{list(r.start)} is outside the workspace "
+                     f"(0..{list(self.workspace.size_m)[: len(p)]} m, radius {rad} m)")
+                )
+            elif bool(world.in_obstacle(p, rad)):
+                errs.append((f"{loc}.start", f"{list(r.start)} is inside an obstacle (radius {rad} m)"))
+            for key, cls_ in (("model", self.model_class(r.type)), ("controller", self.ctrl_class(r.type))):
+                names = {f.name for f in dc_fields(cls_) if not f.name.startswith("_")}
+                for k, v in getattr(r, key).items():
+                    if k not in names:
+                        errs.append((f"{loc}.{key}.{k}", f"unknown parameter; allowed: {sorted(names)}"))
+                    elif not _finite_number(v):
+                        errs.append((f"{loc}.{key}.{k}", "must be a finite number (or list of numbers)"))
+        # overlapping starts: same-type pairs closer than rho, or any bodies overlapping
+        for i, a in enumerate(self.robots):
+            for j in range(i + 1, len(self.robots)):
+                b = self.robots[j]
+                pa, pb = np.asarray(a.start[:2]), np.asarray(b.start[:2])
+                if a.type == b.type:
+                    d = float(np.linalg.norm(np.asarray(a.start) - np.asarray(b.start)))
+                    rho = self.rho(a.type)
+                    if d < rho:
+                        errs.append(
+                            (f"robots[{j}].start", f"overlaps robot {a.name!r}: {d:.2f} m apart, "
+                             f"minimum separation is {rho} m")
+                        )
+                elif self.constraints.pairs == "all":
+                    d = float(np.linalg.norm(pa - pb))
+                    if d < min(self.rho("uav"), self.rho("ugv")):
+                        errs.append((f"robots[{j}].start", f"overlaps robot {a.name!r}"))
+        sx, sy = self.workspace.size_m[:2]
+        for i, s in enumerate(self.mission.stages):
+            loc = f"mission.stages[{i}]"
+            for gname in s.groups:
+                if gname not in groups:
+                    errs.append((f"{loc}.groups", f"unknown group {gname!r}; allowed: {sorted(groups)}"))
+            cx, cy = s.goal.center_m
+            r = s.goal.radius_m
+            if not (0 <= cx <= sx and 0 <= cy <= sy):
+                errs.append((f"{loc}.goal.center_m", f"{[cx, cy]} is outside the workspace 0..{[sx, sy]} m"))
+            if s.formation == "air-ground":
+                for gname in s.groups:
+                    g = groups.get(gname)
+                    if g is not None and g.type == "uav" and g.altitude_m is None:
+                        errs.append((f"groups[{gname}].altitude_m", "needed by air-ground formation"))
+            if s.sample_altitude_m is not None:
+                lo, hi = s.sample_altitude_m
+                if not lo < hi <= self.workspace.size_m[2]:
+                    errs.append((f"{loc}.sample_altitude_m", "needs low < high <= workspace height"))
+            del r
+        return errs
+
+    # -- derived objects ------------------------------------------------------------------
+    def world(self) -> World:
+        obs = np.array([[*o.min_m, *o.max_m] for o in self.workspace.obstacles], dtype=float)
+        return World(size_m=tuple(self.workspace.size_m), obstacles=obs.reshape(-1, 6))
+
+    @staticmethod
+    def model_class(kind: str) -> type:
+        return QuadrotorParams if kind == "uav" else CarParams
+
+    @staticmethod
+    def ctrl_class(kind: str) -> type:
+        return QuadrotorControllerParams if kind == "uav" else CarControllerParams
+
+    def robot_params(self, i: int) -> Any:
+        r = self.robots[i]
+        cls_ = self.model_class(r.type)
+        names = {f.name for f in dc_fields(cls_)}
+        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in r.model.items() if k in names}
+        return cls_(**kw)
+
+    def controller_params(self, i: int) -> Any:
+        r = self.robots[i]
+        cls_ = self.ctrl_class(r.type)
+        names = {f.name for f in dc_fields(cls_)}
+        return cls_(**{k: v for k, v in r.controller.items() if k in names})
+
+    def rho(self, kind: str) -> float:
+        return self.constraints.uav_rho_m if kind == "uav" else self.constraints.ugv_rho_m
+
+    def group(self, name: str) -> Group:
+        for g in self.groups:
+            if g.name == name:
+                return g
+        raise KeyError(name)
+
+    def describe(self) -> str:
+        n_uav = sum(r.type == "uav" for r in self.robots)
+        n_ugv = len(self.robots) - n_uav
+        sx, sy, sz = self.workspace.size_m
+        stages = " -> ".join(f"{s.name} ({'+'.join(s.groups)})" for s in self.mission.stages)
+        noise = self.noise.resolved()
+        return (
+            f"{self.name}: {n_uav} UAV(s) + {n_ugv} UGV(s) in a {sx:g} x {sy:g} x {sz:g} m "
+            f"workspace with {len(self.workspace.obstacles)} obstacles\n"
+            f"  mission: {stages}\n"
+            f"  noise: {self.noise.profile} (position walk {noise['position_walk_std_m']} m, "
+            f"wind {list(noise['wind_m_s'])} m/s); cycle {self.timing.cycle_s} s, "
+            f"control step {self.timing.control_dt_s} s; seed {self.seed}\n"
+            f"  planner: {self.planner.samples_per_cycle} samples/cycle, horizon "
+            f"{self.planner.horizon_s} s, alpha {self.planner.alpha}, sampler {self.planner.sampler}"
+        )
+
+
+def _finite_number(v: Any) -> bool:
+    if isinstance(v, bool):
+        return False
+    if isinstance(v, (int, float)):
+        return math.isfinite(v)
+    if isinstance(v, (list, tuple)):
+        return all(_finite_number(x) for x in v)
+    return False
+
+
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _describe_error(err: dict[str, Any]) -> str:
+    typ = err.get("type", "")
+    msg = str(err.get("msg", "invalid"))
+    if typ == "extra_forbidden":
+        return "unknown key (check the spelling; see the README's scenario format)"
+    if typ == "missing":
+        return "required field is missing"
+    if typ == "finite_number":
+        return "must be a finite number (NaN and infinity are not allowed)"
+    inp = err.get("input")
+    if isinstance(inp, (int, float, str, bool)) and typ not in ("value_error",):
+        return f"{msg} (got {inp!r})"
+    return msg.removeprefix("Value error, ")
+
+
+def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario mapping; raise :class:`ScenarioError` naming source and field."""
+    try:
+        sc = Scenario.model_validate(data)
+    except ValidationError as e:
+        lines = [f"  {_format_loc(tuple(err['loc']))}: {_describe_error(dict(err))}" for err in e.errors()]
+        raise ScenarioError(f"{source}: invalid scenario\n" + "\n".join(lines)) from None
+    errs = sc.semantic_errors()
+    if errs:
+        lines = [f"  {loc}: {msg}" for loc, msg in errs]
+        raise ScenarioError(f"{source}: invalid scenario\n" + "\n".join(lines))
+    return sc
+
+
+def bundled_scenarios() -> dict[str, Path]:
+    """Names and paths of the scenarios shipped with the package."""
+    root = resources.files("mrptree") / "data" / "scenarios"
+    out = {}
+    for entry in root.iterdir():
+        if entry.name.endswith(".toml"):
+            out[entry.name[:-5]] = Path(str(entry))
+    return dict(sorted(out.items()))
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".toml", ".yaml", ".yml") or p.exists():
+        if not p.exists():
+            raise ScenarioError(f"{p}: no such scenario file")
+        return p
+    bundled = bundled_scenarios()
+    if str(name_or_path) in bundled:
+        return bundled[str(name_or_path)]
+    raise ScenarioError(
+        f"{name_or_path}: not a file and not a bundled scenario; bundled: {', '.join(bundled)}"
+    )
+
+
+def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
+    """Load a bundled scenario by name, or a TOML/YAML file by path, and validate it."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read the file ({e})") from None
+    if path.suffix in (".yaml", ".yml"):
+        data = _load_yaml(text, path)
+    else:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioError(f"{path}: not valid TOML ({e})") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: the top level must be a table of fields")
+    data.update(overrides)
+    return parse_scenario(data, str(path))
+
+
+def _load_yaml(text: str, path: Path) -> dict[str, Any]:
+    try:
+        import yaml
+    except ImportError:  # pragma: no cover
+        raise ScenarioError(f"{path}: YAML scenarios need PyYAML (pip install pyyaml)") from None
+
+    class _Loader(yaml.SafeLoader):
+        """SafeLoader with YAML 1.2 floats: '1e-3' is a number, not a string."""
+
+    import re
+
+    _Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(
+            r"^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?"
+            r"|[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)"
+            r"|\.[0-9_]+(?:[eE][-+][0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+        ),
+        list("-+0123456789."),
+    )
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - SafeLoader subclass
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{path}: not valid YAML ({e})") from None
+    return data  # type: ignore[no-any-return]

@@ -1,0 +1,1 @@
+"""The world simulator: true dynamics with wind, noisy filtered measurements, metrics."""

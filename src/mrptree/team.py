@@ -1,0 +1,164 @@
+"""The team model: robots, their models, controllers and constraints (Eqs. 3-5).
+
+:class:`Team` holds every robot of a scenario (UAVs first, then UGVs, in scenario order
+within each type) with packed parameter arrays for the compiled kernels, and builds the
+kernel tuple ``tm`` for any active subset (a mission stage puts only some robots in the
+tree). It also gives the safety action and the projection P of Eq. 21.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from mrptree.control.car import CarController
+from mrptree.control.quadrotor import QuadrotorController
+from mrptree.scenario import Scenario
+
+OBSTACLE_MARGIN_M = 0.25
+"""Planning inflates every robot's radius by this margin (true collisions use the body)."""
+
+
+@dataclass(frozen=True)
+class Team:
+    scenario: Scenario
+
+    # -- indexing -------------------------------------------------------------------------
+    @cached_property
+    def uav_ids(self) -> list[int]:
+        """Scenario indices of the UAVs (the team order is UAVs, then UGVs)."""
+        return [i for i, r in enumerate(self.scenario.robots) if r.type == "uav"]
+
+    @cached_property
+    def ugv_ids(self) -> list[int]:
+        return [i for i, r in enumerate(self.scenario.robots) if r.type == "ugv"]
+
+    @cached_property
+    def order(self) -> list[int]:
+        """Team order -> scenario index."""
+        return self.uav_ids + self.ugv_ids
+
+    @property
+    def n(self) -> int:
+        return len(self.scenario.robots)
+
+    @property
+    def nA(self) -> int:
+        return len(self.uav_ids)
+
+    @property
+    def nG(self) -> int:
+        return len(self.ugv_ids)
+
+    def team_index(self, robot: int) -> int:
+        """Position of scenario robot ``robot`` in team order."""
+        return self.order.index(robot)
+
+    def kind(self, t: int) -> str:
+        return "uav" if t < self.nA else "ugv"
+
+    def nx(self, t: int) -> int:
+        return 12 if t < self.nA else 5
+
+    @cached_property
+    def state_sizes(self) -> dict[int, int]:
+        """Scenario robot id -> state length."""
+        return {i: (12 if r.type == "uav" else 5) for i, r in enumerate(self.scenario.robots)}
+
+    # -- parameters -----------------------------------------------------------------------
+    @cached_property
+    def params(self) -> list:
+        return [self.scenario.robot_params(i) for i in self.order]
+
+    @cached_property
+    def controllers(self) -> list:
+        dt = self.scenario.timing.control_dt_s
+        out = []
+        for t, i in enumerate(self.order):
+            cp = self.scenario.controller_params(i)
+            if t < self.nA:
+                out.append(QuadrotorController(self.params[t], cp, dt))
+            else:
+                out.append(CarController(self.params[t], cp))
+        return out
+
+    @cached_property
+    def _packed(self):
+        nA = self.nA
+        PA = np.array([p.array for p in self.params[:nA]]).reshape(nA, 16)
+        KA = np.array([c.K for c in self.controllers[:nA]]).reshape(nA, 4, 12)
+        CA = np.array([c.packed for c in self.controllers[:nA]]).reshape(nA, 5)
+        radA = np.array([p.radius_m for p in self.params[:nA]]).reshape(nA)
+        PG = np.array([p.array for p in self.params[nA:]]).reshape(self.nG, 7)
+        CG = np.array([c.packed for c in self.controllers[nA:]]).reshape(self.nG, 10)
+        radG = np.array([p.radius_m for p in self.params[nA:]]).reshape(self.nG)
+        return PA, KA, CA, radA, PG, CG, radG
+
+    @cached_property
+    def world(self):
+        return self.scenario.world()
+
+    def kernel_tuple(self, activeA: np.ndarray, activeG: np.ndarray, margin: float = OBSTACLE_MARGIN_M):
+        """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices)."""
+        PA, KA, CA, radA, PG, CG, radG = self._packed
+        a = np.asarray(activeA, dtype=np.int64)
+        g = np.asarray(activeG, dtype=np.int64) - self.nA
+        sc = self.scenario
+        t = sc.timing
+        consts = np.array(
+            [
+                sc.constraints.uav_rho_m,
+                sc.constraints.ugv_rho_m,
+                min(sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m),
+                1.0 if sc.constraints.pairs == "all" else 0.0,
+                t.control_dt_s,
+                float(t.substeps),
+                t.cycle_s,
+                margin,
+            ]
+        )
+        c = np.ascontiguousarray
+        return (
+            c(PA[a]),
+            c(KA[a]),
+            c(CA[a]),
+            c(radA[a] + margin),
+            c(PG[g]),
+            c(CG[g]),
+            c(radG[g] + margin),
+            c(self.world.obstacles),
+            c(self.world.ground_obstacles),
+            c(self.world.size),
+            consts,
+        )
+
+    # -- states ---------------------------------------------------------------------------
+    def initial_states(self) -> list[np.ndarray]:
+        """Start states in team order: UAVs hovering, UGVs at rest."""
+        out = []
+        for i in self.order:
+            r = self.scenario.robots[i]
+            if r.type == "uav":
+                x = np.zeros(12)
+                x[:3] = r.start
+                x[8] = r.yaw_rad
+            else:
+                x = np.zeros(5)
+                x[:2] = r.start
+                x[3] = r.yaw_rad
+            out.append(x)
+        return out
+
+    @staticmethod
+    def project(x: np.ndarray) -> np.ndarray:
+        """P of Eq. 21: the reference variables of a state ([x,y,z,psi] or [x,y,psi])."""
+        if x.shape[-1] == 12:
+            return x[..., [0, 1, 2, 8]]
+        return x[..., [0, 1, 3]]
+
+    @staticmethod
+    def safety_reference(x: np.ndarray) -> np.ndarray:
+        """Safety action of Alg. 2 line 7: UAVs hover where they are, UGVs brake to a stop."""
+        return Team.project(np.asarray(x, dtype=np.float64)).copy()
