@@ -29,13 +29,15 @@ import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.kernels import (
+    CREEP_M,
     check_path,
     expand_segment,
     refs_free,
     refs_free_mask,
     team_cycle,
 )
-from mrptree.planning.tree import Tree
+from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
+from mrptree.planning.tree import ROOT_J, Tree
 from mrptree.sampling import Sampler
 from mrptree.team import Team
 
@@ -135,6 +137,10 @@ class Agent:
             self.seed + 7919 * si, f.lo, f.hi, free, mode=sc.planner.sampler,
             goal=st.goal_sample(), goal_bias=sc.planner.goal_bias,
         )
+        if sc.planner.heuristic == "geodesic":
+            self.cost_to_go = GeodesicHeuristic(f, self.tm, st.goal_c, st.goal_r_tree)
+        else:
+            self.cost_to_go = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
         self._reset_root(team_x, tick)
 
     def _pack(self, team_x: list[np.ndarray]) -> np.ndarray:
@@ -160,7 +166,7 @@ class Agent:
         pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
         c = st.formation.centre_of(pa, pg)
         h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
-        self.tree.set_root(c, h, x, tick, self.k, float(st.cost_to_go(c)[0]))
+        self.tree.set_root(c, h, x, tick, self.k, float(self.cost_to_go(c)[0]))
 
     # -- Alg. 1 ---------------------------------------------------------------------------
     def expand(self, n_samples: int) -> None:
@@ -177,12 +183,13 @@ class Agent:
             m = expand_segment(
                 tree.C[near], float(tree.H[near]), tree.X[near], s, st.goal_c, st.goal_r_tree,
                 f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes, f.gain, f.speed,
-                EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX,
+                EPS_SAMPLE_M, CREEP_M if (tree.key[near] & ROOT_J) == ROOT_J else 0.0,
+                self._bufC, self._bufH, self._bufX,
             )
             if m:
                 C = self._bufC[:m]
                 slots = tree.add_nodes(near, C, self._bufH[:m], self._bufX[:m], self.k, 0,
-                                       st.cost_to_go(C))
+                                       self.cost_to_go(C))
                 if self.stage_index not in self.tree_reached and tree.hgoal[slots[-1]] == 0.0:
                     self.tree_reached[self.stage_index] = self.tick
 

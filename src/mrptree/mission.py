@@ -44,10 +44,9 @@ class StagePlan:
             g[2] = 0.5 * (self.formation.lo[2] + self.formation.hi[2])
         return g
 
-    def cost_to_go(self, C: np.ndarray) -> np.ndarray:
-        """Euclidean cost-to-go of centres ``C`` (m, D) to the goal disc (0 inside)."""
-        d = np.linalg.norm(np.atleast_2d(C)[:, :2] - self.goal_c, axis=1)
-        return np.maximum(d - self.goal_r_tree, 0.0)
+    def in_goal(self, C: np.ndarray) -> np.ndarray:
+        """Whether centres ``C`` (m, D) are inside the goal disc."""
+        return np.linalg.norm(np.atleast_2d(C)[:, :2] - self.goal_c, axis=1) <= self.goal_r_tree
 
 
 def plan_stages(team: Team) -> list[StagePlan]:

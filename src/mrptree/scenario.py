@@ -146,6 +146,8 @@ class Planner(_Strict):
     sampler: Literal["philox", "halton"] = "philox"
     goal_bias: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
     max_nodes: Annotated[int, Field(ge=100)] = 50000
+    heuristic: Literal["euclidean", "geodesic"] = "euclidean"
+    """Cost-to-go used to choose the best path (see mrptree.planning.heuristic)."""
     lazy_check_s: NonNegFloat = 1.0
     """How far ahead the lazy check propagates the measured team along the path."""
 
@@ -153,6 +155,8 @@ class Planner(_Strict):
 class Constraints(_Strict):
     uav_rho_m: PosFloat = 1.0
     ugv_rho_m: PosFloat = 1.2
+    obstacle_margin_m: NonNegFloat = 0.4
+    """Planning clearance added to every robot's radius against obstacles and walls."""
     pairs: Literal["same-type", "all"] = "same-type"
     """``all`` also constrains UAV-UGV pairs (horizontal distance)."""
 

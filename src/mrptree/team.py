@@ -17,9 +17,6 @@ from mrptree.control.car import CarController
 from mrptree.control.quadrotor import QuadrotorController
 from mrptree.scenario import Scenario
 
-OBSTACLE_MARGIN_M = 0.25
-"""Planning inflates every robot's radius by this margin (true collisions use the body)."""
-
 
 @dataclass(frozen=True)
 class Team:
@@ -100,8 +97,14 @@ class Team:
     def world(self):
         return self.scenario.world()
 
-    def kernel_tuple(self, activeA: np.ndarray, activeG: np.ndarray, margin: float = OBSTACLE_MARGIN_M):
-        """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices)."""
+    def kernel_tuple(self, activeA: np.ndarray, activeG: np.ndarray, margin: float | None = None):
+        """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices).
+
+        Planning inflates every robot's radius by the scenario's obstacle margin
+        (``constraints.obstacle_margin_m``); true collisions are counted on the body.
+        """
+        if margin is None:
+            margin = self.scenario.constraints.obstacle_margin_m
         PA, KA, CA, radA, PG, CG, radG = self._packed
         a = np.asarray(activeA, dtype=np.int64)
         g = np.asarray(activeG, dtype=np.int64) - self.nA

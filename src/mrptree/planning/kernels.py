@@ -113,19 +113,25 @@ RELAX_FRACTION = 0.5
 """A constraint whose slack at a segment's start is below this fraction of the margin
 (a root reset near an obstacle) is relaxed to its floor for that segment (hysteresis)."""
 
-PAIR_FLOOR = 0.5
-"""A pair that starts a segment closer than rho may not come closer than this * rho."""
+CREEP_M = 0.05
+"""How much worse than at its start a relaxed constraint may get (braking inertia)."""
 
 
 @njit(cache=True)
-def slack_floor(nA, nG, tm, floor):  # pragma: no cover - compiled
-    """Lowest slack allowed for a constraint already violated at a segment's start."""
+def slack_floor(nA, nG, tm, start, creep, floor):  # pragma: no cover - compiled
+    """Lowest slack allowed for a constraint relaxed at a segment's start.
+
+    Obstacles: half the margin band (the body keeps half the margin); pairs (relaxed
+    only when already closer than rho): no closer than at the start. Never more than
+    ``creep`` below the start slack, where
+    ``creep`` is ``CREEP_M`` for a segment from a measured state (a reset root, the
+    lazy check) and 0 inside the tree, so margins cannot erode along a chain.
+    """
     margin = tm[10][7]
     for i in range(nA + nG):
-        floor[i] = -margin
-    floor[nA + nG] = -(1.0 - PAIR_FLOOR) * tm[10][0]
-    floor[nA + nG + 1] = -(1.0 - PAIR_FLOOR) * tm[10][1]
-    floor[nA + nG + 2] = -(1.0 - PAIR_FLOOR) * tm[10][2]
+        floor[i] = min(-0.5 * margin, start[i] - creep)
+    for i in range(nA + nG, nA + nG + 3):
+        floor[i] = start[i] - creep
 
 
 @njit(cache=True)
@@ -255,21 +261,22 @@ def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _start_relaxation(x0, nA, nG, tm, posA, posG):  # pragma: no cover - compiled
+def _start_relaxation(x0, nA, nG, tm, posA, posG, creep):  # pragma: no cover - compiled
     cur = np.empty(nA + nG + 3)
     team_slack(x0, nA, nG, tm, posA, posG, cur)
     floor = np.empty(nA + nG + 3)
-    slack_floor(nA, nG, tm, floor)
+    slack_floor(nA, nG, tm, cur, creep, floor)
     relaxed = cur < RELAX_FRACTION * tm[10][7]
+    relaxed[nA + nG :] = cur[nA + nG :] < 0.0
     return relaxed, floor
 
 
 @njit(cache=True)
-def _start_ref_relaxation(refA, refG, tm):  # pragma: no cover - compiled
+def _start_ref_relaxation(refA, refG, tm, creep):  # pragma: no cover - compiled
     n = refA.shape[0] + refG.shape[0]
     cur = np.empty(n)
     ref_slack(refA, refG, tm, cur)
-    floor = np.full(n, -tm[10][7])
+    floor = np.minimum(np.full(n, -0.5 * tm[10][7]), cur - creep)
     return cur < RELAX_FRACTION * tm[10][7], floor
 
 
@@ -298,7 +305,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
         refG[i, 2] = x0[o + 3]
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, 0.0)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     wind = np.zeros(3)
@@ -312,7 +319,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def expand_segment(
-    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
+    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps, creep,
     out_c, out_h, out_x,
 ):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
@@ -338,9 +345,9 @@ def expand_segment(
     posG = np.empty((nG, 2))
     wind = np.zeros(3)
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, creep)
     formation_refs(c0, h0, SA, bA, yawA, SG, bG, refA, refG)
-    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm)
+    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm, creep)
     rcur = np.empty(nA + nG)
     count = 0
     for j in range(n_max):
@@ -401,8 +408,8 @@ def check_path(
     wind = np.zeros(3)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
-    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, CREEP_M)
+    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm, CREEP_M)
     rcur = np.empty(nA + nG)
     for j in range(n_steps):
         ref_slack(refsA[j], refsG[j], tm, rcur)

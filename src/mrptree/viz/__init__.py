@@ -1,0 +1,1 @@
+"""Figures (matplotlib). The only subpackage that imports a plotting library."""

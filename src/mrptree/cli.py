@@ -1,0 +1,162 @@
+"""The ``mrptree`` command line.
+
+Scenario problems exit with code 2 and a message naming the file, the field and what is
+allowed (no traceback). Heavy modules are imported inside the commands so that
+``mrptree --help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="mrptree: decentralized MRPT planning and control for UAV/UGV teams.",
+    pretty_exceptions_enable=False,
+)
+console = Console()
+err = Console(stderr=True)
+
+
+class Planners(str, Enum):
+    per_robot = "per-robot"
+    shared = "shared"
+
+
+def _load(scenario: str, **overrides):
+    from mrptree.errors import ScenarioError
+    from mrptree.scenario import load_scenario
+
+    try:
+        return load_scenario(scenario, **overrides)
+    except ScenarioError as e:
+        err.print(f"[bold red]error:[/] {e}", highlight=False, markup=True)
+        raise typer.Exit(2) from None
+
+
+def _progress(total_label: str):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn(total_label),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} cycles"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        transient=True,
+        disable=not err.is_terminal,
+    )
+
+
+@app.command()
+def scenarios() -> None:
+    """List the scenarios bundled with mrptree."""
+    from mrptree.scenario import bundled_scenarios, load_scenario
+
+    for name, path in bundled_scenarios().items():
+        sc = load_scenario(path)
+        console.print(f"[bold]{name}[/]  {sc.description}  ({path})", highlight=False)
+
+
+@app.command()
+def check(scenario: Annotated[str, typer.Argument(help="bundled name or path to a .toml/.yaml")]) -> None:
+    """Validate a scenario and print a short description."""
+    sc = _load(scenario)
+    console.print(sc.describe(), highlight=False)
+    console.print("[green]ok[/]")
+
+
+@app.command()
+def simulate(
+    scenario: Annotated[str, typer.Argument(help="bundled name or path")],
+    out: Annotated[Path, typer.Option("--out", help="output directory")],
+    seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
+) -> None:
+    """Run the simulator with a scripted reference (no planner): summary, log, top view."""
+    sc = _load(scenario)
+    from mrptree.runlog import save_run
+    from mrptree.sim.scripted import run_scripted
+    from mrptree.viz.plots import top_view
+
+    res = run_scripted(sc, seed=seed)
+    js, npz = save_run(out, res["summary"], res["log"], res["snapshots"])
+    s = res["summary"]
+    png = top_view(sc, res["log"], res["snapshots"][0], out / "top_view.png",
+                   f"{sc.name}: scripted reference, seed {s['seed']}",
+                   path_label="scripted reference path")
+    console.print(
+        f"simulated {s['duration_s']} s: goal reached {s['goal_reached']}, collisions "
+        f"{s['collisions']}, mean tracking error {s['mean_tracking_error_m']} m -> {js}, {npz}, {png}",
+        highlight=False,
+    )
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="bundled name or path")] = "sar_1uav_4ugv",
+    out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("runs/latest"),
+    seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
+    alpha: Annotated[float | None, typer.Option(help="correction gain of Eq. 21 (0 = off)")] = None,
+    planners: Annotated[Planners, typer.Option(help="one planner per robot, or one shared")] = Planners.per_robot,
+    noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
+    max_duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
+    plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
+) -> None:
+    """Run the whole mission with MRPT and write summary.json, run.npz and figures."""
+    overrides = {"noise": {"profile": noise}} if noise else {}
+    if alpha is not None and alpha < 0:
+        err.print("[bold red]error:[/] --alpha must be >= 0")
+        raise typer.Exit(2)
+    sc = _load(scenario, **overrides)
+    from mrptree.runlog import save_run
+    from mrptree.sim.run import MissionRunner
+
+    runner = MissionRunner(sc, seed=seed, alpha=alpha, planners=planners.value,
+                           max_duration_s=max_duration)
+    with _progress(f"{sc.name} ({planners.value})") as prog:
+        task = prog.add_task("run", total=runner.max_ticks)
+        res = runner.run(progress=lambda k, n: prog.update(task, completed=k))
+    s = res.summary
+    js, npz = save_run(out, s, res.log, res.snapshots)
+    if plots:
+        from mrptree.viz.plots import top_view, view_3d
+
+        title = (f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s['seed']}, "
+                 f"alpha {s['alpha']}, {'complete' if s['mission_complete'] else 'incomplete'} "
+                 f"at {s['completion_time_s'] or s['cycles'] * sc.timing.cycle_s:.1f} s")
+        top_view(sc, res.log, res.snapshots[-1], out / "top_view.png", title)
+        view_3d(sc, res.log, out / "view_3d.png", title)
+    stages = ", ".join(f"{st['name']} {st['reached_at_s']} s" for st in s["stages"])
+    status = "[green]mission complete[/]" if s["mission_complete"] else "[red]mission NOT complete[/]"
+    console.print(
+        f"{status} in {s['completion_time_s']} s ({stages}); collisions {s['collisions']}, "
+        f"min separation {s['min_separation_m']} m, safety actions {s['safety_actions']}, "
+        f"prediction error {s['mean_prediction_error_m']} m, fingerprint mismatches "
+        f"{s['fingerprint_mismatches']} -> {out}",
+        highlight=False,
+    )
+    raise typer.Exit(0 if s["mission_complete"] else 1)
+
+
+def main() -> None:
+    try:
+        app()
+    except KeyboardInterrupt:
+        err.print("interrupted")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["app", "json", "main"]

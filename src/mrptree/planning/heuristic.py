@@ -1,0 +1,96 @@
+"""Cost-to-go heuristics for choosing the best path P (Alg. 2 line 5).
+
+* ``euclidean`` (the paper's default): distance from the formation centre to the goal
+  disc, 0 inside.
+* ``geodesic``: the shortest obstacle-avoiding distance for the formation centre,
+  from a grid (default 0.5 m) whose cells are free when every robot's slot is in W_free
+  (for a 3D UAV centre: free at some altitude of the sample range), solved once per
+  stage with Dijkstra (SciPy's csgraph) from the goal cells. A greedy Euclidean choice
+  walks a formation into the dead end behind an obstacle that lies on the straight line
+  to the goal; the geodesic one goes around. Both are pure functions of shared data, so
+  every robot ranks the nodes identically.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+from mrptree.formation import Formation
+from mrptree.planning.kernels import refs_free
+
+UNREACHABLE_COST = 1.0e6
+
+
+class EuclideanHeuristic:
+    def __init__(self, goal_c: np.ndarray, goal_r: float) -> None:
+        self.goal_c = np.asarray(goal_c, dtype=np.float64)
+        self.goal_r = float(goal_r)
+
+    def __call__(self, C: np.ndarray) -> np.ndarray:
+        d = np.linalg.norm(np.atleast_2d(C)[:, :2] - self.goal_c, axis=1)
+        return np.maximum(d - self.goal_r, 0.0)
+
+
+class GeodesicHeuristic(EuclideanHeuristic):
+    def __init__(self, formation: Formation, tm: tuple, goal_c: np.ndarray, goal_r: float,
+                 resolution_m: float = 0.5) -> None:
+        super().__init__(goal_c, goal_r)
+        f = formation
+        self.res = float(resolution_m)
+        lo, hi = f.lo[:2], f.hi[:2]
+        self.origin = lo
+        nx = int(np.floor((hi[0] - lo[0]) / self.res)) + 1
+        ny = int(np.floor((hi[1] - lo[1]) / self.res)) + 1
+        self.shape = (nx, ny)
+        xs = lo[0] + self.res * np.arange(nx)
+        ys = lo[1] + self.res * np.arange(ny)
+        levels = [None] if f.dim == 2 else list(np.linspace(f.lo[2], f.hi[2], 4))
+        free = np.zeros((nx, ny), dtype=bool)
+        for i, x in enumerate(xs):
+            for j, y in enumerate(ys):
+                for z in levels:
+                    c = np.array([x, y]) if z is None else np.array([x, y, z])
+                    ra, rg = f.references(c, 0.0)
+                    if refs_free(ra, rg, tm):
+                        free[i, j] = True
+                        break
+        self.free = free
+        idx = np.arange(nx * ny).reshape(nx, ny)
+        rows, cols, w = [], [], []
+        for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            i0, i1 = max(0, -di), nx - max(0, di)
+            j0, j1 = max(0, -dj), ny - max(0, dj)
+            m = free[i0:i1, j0:j1] & free[i0 + di : i1 + di, j0 + dj : j1 + dj]
+            rows.append(idx[i0:i1, j0:j1][m])
+            cols.append(idx[i0 + di : i1 + di, j0 + dj : j1 + dj][m])
+            w.append(np.full(int(m.sum()), self.res * float(np.hypot(di, dj))))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        g = scipy.sparse.coo_matrix((np.concatenate(w), (r, c)), shape=(nx * ny, nx * ny)).tocsr()
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        in_goal = (np.hypot(X - self.goal_c[0], Y - self.goal_c[1]) <= max(self.goal_r, self.res)) & free
+        src = idx[in_goal]
+        if src.size == 0:
+            dist = np.full(nx * ny, np.inf)
+        else:
+            dist = scipy.sparse.csgraph.dijkstra(g, directed=False, indices=src, min_only=True)
+        self.dist = dist.reshape(nx, ny)
+
+    def __call__(self, C: np.ndarray) -> np.ndarray:
+        C = np.atleast_2d(C)
+        eu = super().__call__(C)
+        gx = np.clip(np.rint((C[:, 0] - self.origin[0]) / self.res).astype(np.int64), 0, self.shape[0] - 1)
+        gy = np.clip(np.rint((C[:, 1] - self.origin[1]) / self.res).astype(np.int64), 0, self.shape[1] - 1)
+        best = np.full(C.shape[0], np.inf)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                ix = np.clip(gx + di, 0, self.shape[0] - 1)
+                iy = np.clip(gy + dj, 0, self.shape[1] - 1)
+                cx = self.origin[0] + self.res * ix
+                cy = self.origin[1] + self.res * iy
+                v = self.dist[ix, iy] + np.hypot(C[:, 0] - cx, C[:, 1] - cy)
+                best = np.minimum(best, v)
+        out = np.where(np.isfinite(best), best, UNREACHABLE_COST + eu)
+        return np.where(eu == 0.0, 0.0, out)

@@ -1,0 +1,70 @@
+"""Run-log file format (``run.npz``) and ``summary.json``.
+
+``run.npz`` is a NumPy archive (``numpy.load(path)``) with, for T recorded ticks,
+nA UAVs and nG UGVs (team order: UAVs then UGVs, in scenario order):
+
+=================  ==============  ====================================================
+key                shape           meaning
+=================  ==============  ====================================================
+t                  (T,)            time of the tick (s)
+true_uav           (T, nA, 12)     true UAV states [x,y,z,vx,vy,vz,phi,theta,psi,p,q,r]
+true_ugv           (T, nG, 5)      true UGV states [x, y, v, psi, r]
+meas_uav/meas_ugv  like true       measured (noisy, filtered) states
+ref_uav            (T, nA, 4)      applied references [x, y, z, psi]
+ref_ugv            (T, nG, 3)      applied references [x, y, psi]
+pred_uav/pred_ugv  like true       prediction x_hat (tree root), NaN when not in the tree
+stage              (T,)            mission stage index
+safety             (T,)            a safety action was applied
+tree_nodes         (T,)            nodes in the (first) agent's tree
+k_team             (T,)            agreed sample index
+cycle_ms           (T,)            mean wall time of one agent's Alg. 2 iteration
+snap{i}_centres    (m, D)          tree snapshot i: node formation centres
+snap{i}_parents    (m,)            parent index within the snapshot (-1: root)
+snap{i}_path       (p, D)          best path of snapshot i
+meta               ()              JSON string: scenario name, snapshot labels/ticks
+=================  ==============  ====================================================
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TIMING_KEYS = ("mean_cycle_ms", "max_cycle_ms", "wall_time_s", "mean_expand_ms", "mean_plan_ms")
+
+
+def save_run(out_dir: Path, summary: dict[str, Any], log: dict[str, np.ndarray],
+             snapshots: list[dict[str, Any]]) -> tuple[Path, Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    arrays = dict(log)
+    meta = {"scenario": summary.get("scenario"), "snapshots": []}
+    for i, s in enumerate(snapshots):
+        arrays[f"snap{i}_centres"] = s["centres"]
+        arrays[f"snap{i}_parents"] = s["parents"]
+        arrays[f"snap{i}_path"] = s["path"]
+        meta["snapshots"].append({k: s[k] for k in ("tick", "t_s", "label", "stage")})
+    arrays["meta"] = np.array(json.dumps(meta))
+    npz = out_dir / "run.npz"
+    np.savez_compressed(npz, **arrays)
+    js = out_dir / "summary.json"
+    js.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return js, npz
+
+
+def load_run(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    meta = json.loads(str(data.pop("meta")))
+    snaps = []
+    for i, m in enumerate(meta["snapshots"]):
+        snaps.append({**m, "centres": data.pop(f"snap{i}_centres"),
+                      "parents": data.pop(f"snap{i}_parents"), "path": data.pop(f"snap{i}_path")})
+    return data, snaps
+
+
+def comparable(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary without its wall-clock timing fields (for determinism checks)."""
+    return {k: v for k, v in summary.items() if k not in TIMING_KEYS}
