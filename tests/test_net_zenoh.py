@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import socket
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -19,6 +21,10 @@ from mrptree.net.zenoh_transport import ZenohTransport, handshake, zenoh_config
 TEAM = "t1"
 KEY = b"0123456789abcdef0123456789abcdef"
 SIZES = {0: 12, 1: 5, 2: 12}
+
+needs_zenoh = pytest.mark.skipif(
+    importlib.util.find_spec("zenoh") is None, reason="eclipse-zenoh not installed"
+)
 
 
 def free_port() -> int:
@@ -52,11 +58,13 @@ def expect(payload: bytes) -> int | None:
 
 
 def wait_for(t: ZenohTransport, n: int, timeout_s: float = 3.0) -> list[bytes]:
+    """Collect ``n`` test payloads, skipping team messages (peers may still be lingering in
+    their handshake and send a few more heartbeats after ours returned)."""
     out: list[bytes] = []
     deadline = time.monotonic() + timeout_s
     while len(out) < n and time.monotonic() < deadline:
         t.wait(deadline - time.monotonic())
-        out.extend(t.receive())
+        out.extend(p for p in t.receive() if expect(p) is None)
     return out
 
 
@@ -161,6 +169,7 @@ def test_handshake_timeout_names_missing() -> None:
 
 
 @pytest.mark.network
+@needs_zenoh
 def test_three_peers_handshake_and_traffic(mesh) -> None:
     ts, _ = mesh
     assert all(isinstance(t, Transport) for t in ts)
@@ -170,8 +179,6 @@ def test_three_peers_handshake_and_traffic(mesh) -> None:
     elapsed = time.monotonic() - t0
     assert heard == [{1, 2}, {0, 2}, {0, 1}]
     assert elapsed < 5.0
-    for t in ts:
-        t.receive()  # drop leftover heartbeats
     # messages flow in every direction, own messages are never received
     for t in ts:
         for n in range(3):
@@ -185,36 +192,37 @@ def test_three_peers_handshake_and_traffic(mesh) -> None:
         for s in others:
             assert [p for p in got if p.startswith(s + b":")] == [s + b":%d" % n for n in range(3)]
         assert t.stats["own"] >= 3
-        assert t.receive() == []
-    assert not ts[0].wait(0.01)
 
 
 @pytest.mark.network
+@needs_zenoh
 def test_two_peers_start_in_either_order_and_close_cleanly() -> None:
     pa, pb = free_port(), free_port()
     ea, eb = f"tcp/127.0.0.1:{pa}", f"tcp/127.0.0.1:{pb}"
     # b dials a before a exists; connect/retry brings the link up quickly once a listens
     b = ZenohTransport(TEAM, 1, listen=[eb], connect=[ea])
-    time.sleep(0.1)
-    a = ZenohTransport(TEAM, 0, listen=[ea])
     try:
-        assert run_handshakes([a, b]) == [{1}, {0}]
-        a.receive()
-        b.receive()
-        a.publish(b"ping")
-        assert wait_for(b, 1) == [b"ping"]
-        b.publish(b"pong")
-        assert wait_for(a, 1) == [b"pong"]
+        time.sleep(0.1)
+        a = ZenohTransport(TEAM, 0, listen=[ea])
+        try:
+            assert run_handshakes([a, b]) == [{1}, {0}]
+            a.publish(b"ping")
+            assert wait_for(b, 1) == [b"ping"]
+            b.publish(b"pong")
+            assert wait_for(a, 1) == [b"pong"]
+        finally:
+            a.close()
+        a.close()  # idempotent
+        assert a.closed and a.receive() == [] and not a.wait(0.01)
+        with pytest.raises(RuntimeError):
+            a.publish(b"x")
     finally:
-        a.close()
-    a.close()  # idempotent
-    assert a.closed and a.receive() == [] and not a.wait(0.01)
-    with pytest.raises(RuntimeError):
-        a.publish(b"x")
-    b.close()
+        b.close()
+    assert b.closed
 
 
 @pytest.mark.network
+@needs_zenoh
 def test_recorder_hears_everyone(mesh) -> None:
     ts, eps = mesh
     rec = ZenohTransport(TEAM, None, listen=[f"tcp/127.0.0.1:{free_port()}"], connect=eps)
@@ -235,6 +243,7 @@ def test_recorder_hears_everyone(mesh) -> None:
 
 
 @pytest.mark.network
+@needs_zenoh
 def test_other_team_is_not_heard() -> None:
     pa, pb = free_port(), free_port()
     ea, eb = f"tcp/127.0.0.1:{pa}", f"tcp/127.0.0.1:{pb}"
@@ -256,6 +265,7 @@ def test_other_team_is_not_heard() -> None:
 
 
 @pytest.mark.network
+@needs_zenoh
 def test_open_and_handshake_timing_report() -> None:
     """Measure the loopback numbers quoted in the docs (shown with ``-s``)."""
     eps = [f"tcp/127.0.0.1:{free_port()}" for _ in range(2)]
@@ -290,3 +300,34 @@ def test_open_and_handshake_timing_report() -> None:
     )
     assert max(t.open_time_s for t in ts) < 0.4  # without scouting/delay=0 it is ~0.5 s
     assert max(first.values()) < 2.0
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_wait_times_out_when_nothing_arrives() -> None:
+    lone = ZenohTransport(TEAM, 5, listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        t0 = time.monotonic()
+        assert not lone.wait(0.05)
+        assert 0.04 <= time.monotonic() - t0 < 1.0
+        assert lone.receive() == []
+    finally:
+        lone.close()
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_unclosed_transport_does_not_hang_interpreter_exit() -> None:
+    # Zenoh's Python callback thread is not a daemon; an open transport must not block exit.
+    code = (
+        "from mrptree.net.zenoh_transport import ZenohTransport\n"
+        f"kept = ZenohTransport('t1', 0, listen=['tcp/127.0.0.1:{free_port()}'])\n"
+        f"dropped = ZenohTransport('t1', 1, listen=['tcp/127.0.0.1:{free_port()}'])\n"
+        "del dropped\n"
+        "print('done')\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=20, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "done"

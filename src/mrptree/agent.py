@@ -11,8 +11,9 @@ One cycle (:meth:`Agent.cycle`):
 3. best path P (Euclidean cost-to-go heuristic; ties: earliest tick, then key);
 4. lazy check: the measured team is propagated along P; the first infeasible node and
    its subtree are removed and P is chosen again;
-5. P empty -> safety action (UAVs hover, UGVs brake) and a tree reset to the state the
-   safety action leads to, computed from broadcast states, so every robot resets alike;
+5. P empty -> safety action (UAVs hover, UGVs brake, at the point where the safety
+   action began) and a tree reset to the state the safety action leads to, computed
+   from broadcast states, so every robot resets alike;
 6. otherwise ``r_t = r|P + h(x_hat_t - x_t)`` with ``h = alpha * P(.)`` (Eq. 21), with
    the correction dropped for any robot whose corrected reference leaves W_free; the
    root moves to the first node of P and the rest of the tree is pruned;
@@ -29,7 +30,6 @@ import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.kernels import (
-    CREEP_M,
     check_path,
     expand_segment,
     refs_free,
@@ -37,7 +37,7 @@ from mrptree.planning.kernels import (
     team_cycle,
 )
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
-from mrptree.planning.tree import ROOT_J, Tree
+from mrptree.planning.tree import Tree
 from mrptree.sampling import Sampler
 from mrptree.team import Team
 
@@ -105,6 +105,7 @@ class Agent:
         self.stage_reached: dict[int, int] = {}
         self.committed_fp = 0
         self.fp_history: dict[int, int] = {}
+        self._safety_refs: tuple[np.ndarray, np.ndarray] | None = None
         self._x0 = team.initial_states()
         self._hold = [Team.safety_reference(x) for x in self._x0]
         self._enter_stage(0, self._x0, tick=0)
@@ -118,6 +119,7 @@ class Agent:
 
     def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
         self.stage_index = si
+        self._safety_refs = None
         st = self.stages[si]
         f = st.formation
         self.tm = self.team.kernel_tuple(st.activeA, st.activeG)
@@ -183,8 +185,7 @@ class Agent:
             m = expand_segment(
                 tree.C[near], float(tree.H[near]), tree.X[near], s, st.goal_c, st.goal_r_tree,
                 f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes, f.gain, f.speed,
-                EPS_SAMPLE_M, CREEP_M if (tree.key[near] & ROOT_J) == ROOT_J else 0.0,
-                self._bufC, self._bufH, self._bufX,
+                EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX,
             )
             if m:
                 C = self._bufC[:m]
@@ -247,8 +248,14 @@ class Agent:
                 safety = True
                 self.safety_count += 1
                 events.append("safety action")
-                ra = np.array([Team.safety_reference(team_x[t]) for t in st.activeA]).reshape(-1, 4)
-                rg = np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3)
+                if self._safety_refs is None:
+                    # latch the stop point: hovering/braking at a fixed point, not at the
+                    # latest (noisy, wind-blown) measurement, which would make the team drift
+                    self._safety_refs = (
+                        np.array([Team.safety_reference(team_x[t]) for t in st.activeA]).reshape(-1, 4),
+                        np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
+                    )
+                ra, rg = self._safety_refs
                 refA[st.activeA] = ra
                 refG[st.activeG - self.team.nA] = rg
                 xn = np.empty_like(x_meas)
@@ -263,6 +270,7 @@ class Agent:
                     after[t] = xs
                 self._reset_root(after, tick + 1)
             else:
+                self._safety_refs = None
                 ra, rg = self._corrected_refs(path[1], team_x, pred)
                 refA[st.activeA] = ra
                 refG[st.activeG - self.team.nA] = rg

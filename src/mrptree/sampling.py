@@ -8,7 +8,8 @@ processes, runs and machines (integer arithmetic and IEEE doubles only). Two mod
   rather than numpy's Philox bit generator because a generator object per k costs ~10 us,
   while the hash is a few ns inside compiled code; both are counter-based.
 * ``halton``: the Halton sequence (radical inverse in the first primes) at index
-  ``k + 1``, with a seed-dependent Cranley-Patterson rotation.
+  ``k + 1``, with a seed-dependent Cranley-Patterson rotation (a different one for
+  each rejection retry).
 
 Samples are drawn in W_free by rejection: draw j = 0, 1, ... of the same k is tried
 until the formation placed at the sample is free (at most ``MAX_TRIES``). The goal bias
@@ -61,9 +62,8 @@ def unit_sample(seed, k, j, dim, mode, out):  # pragma: no cover - compiled
         if mode == 0:
             out[d] = keyed_uniform(seed, k, j * 64 + d)
         else:
-            # Halton index spaced so that retries do not reuse the next k's point
-            idx = (k * MAX_TRIES + j) + 1
-            v = radical_inverse(idx, _PRIMES[d]) + keyed_uniform(seed, 0, d)
+            # point k+1 of the sequence; retry j uses its own Cranley-Patterson shift
+            v = radical_inverse(k + 1, _PRIMES[d]) + keyed_uniform(seed, j, d)
             out[d] = v - np.floor(v)
 
 

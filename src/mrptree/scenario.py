@@ -157,6 +157,8 @@ class Constraints(_Strict):
     ugv_rho_m: PosFloat = 1.2
     obstacle_margin_m: NonNegFloat = 0.4
     """Planning clearance added to every robot's radius against obstacles and walls."""
+    pair_margin_m: NonNegFloat = 0.3
+    """Planning adds this to rho; violations are counted on true states against rho."""
     pairs: Literal["same-type", "all"] = "same-type"
     """``all`` also constrains UAV-UGV pairs (horizontal distance)."""
 

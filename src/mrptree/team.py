@@ -89,7 +89,7 @@ class Team:
         CA = np.array([c.packed for c in self.controllers[:nA]]).reshape(nA, 5)
         radA = np.array([p.radius_m for p in self.params[:nA]]).reshape(nA)
         PG = np.array([p.array for p in self.params[nA:]]).reshape(self.nG, 7)
-        CG = np.array([c.packed for c in self.controllers[nA:]]).reshape(self.nG, 10)
+        CG = np.array([c.packed for c in self.controllers[nA:]]).reshape(self.nG, 6)
         radG = np.array([p.radius_m for p in self.params[nA:]]).reshape(self.nG)
         return PA, KA, CA, radA, PG, CG, radG
 
@@ -101,7 +101,8 @@ class Team:
         """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices).
 
         Planning inflates every robot's radius by the scenario's obstacle margin
-        (``constraints.obstacle_margin_m``); true collisions are counted on the body.
+        (``constraints.obstacle_margin_m``) and every rho by ``pair_margin_m``; true
+        collisions and G violations are counted on the body and on rho.
         """
         if margin is None:
             margin = self.scenario.constraints.obstacle_margin_m
@@ -110,11 +111,12 @@ class Team:
         g = np.asarray(activeG, dtype=np.int64) - self.nA
         sc = self.scenario
         t = sc.timing
+        pm = sc.constraints.pair_margin_m
         consts = np.array(
             [
-                sc.constraints.uav_rho_m,
-                sc.constraints.ugv_rho_m,
-                min(sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m),
+                sc.constraints.uav_rho_m + pm,
+                sc.constraints.ugv_rho_m + pm,
+                min(sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m) + pm,
                 1.0 if sc.constraints.pairs == "all" else 0.0,
                 t.control_dt_s,
                 float(t.substeps),

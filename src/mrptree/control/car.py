@@ -1,19 +1,22 @@
 """Car-like robot tracking law (paper Eq. 17, in body-frame error form).
 
-The reference is a moving point ``r = [x_d, y_d, psi_d]``. The position error is
-expressed in the body frame; the law is
+The reference is a moving point ``r = [x_d, y_d, psi_d]``. With the position error in
+the body frame, ``e_x`` (along the heading) and ``e_y`` (to the left), the law is
 
-* speed: ``v_d = clip(k_p * dist * cos(e_psi), v_turn, v_max)`` when the point is
-  ahead, 0 when it is within ``stop_radius_m`` or behind and nearer than
-  ``behind_stop_radius_m`` (braking, never a U-turn for a point just passed), and
-  reverse, ``-clip(k_p * dist * |cos e_psi|, v_turn, v_reverse)``, with the rear aimed
-  at a point farther behind; traction ``T = c v_d |v_d| + m k_v (v_d - v)``;
-* steering: desired yaw rate ``r_d = k_psi * e_psi`` towards the point (or towards
-  ``psi_d`` when holding), inverted through the steady state of Eq. 16
-  (``sin delta = c_r r_d |r_d| / (b T)``) plus rate feedback ``k_r (r_d - r)``.
+* speed: ``v_d = clip(k_p e_x, -v_reverse, v_max)`` and traction
+  ``T = c v_d |v_d| + m k_v (v_d - v)`` (friction feed-forward plus speed feedback):
+  the car drives forward to a point ahead, backs up to a point behind, and brakes with
+  up to the full force to a point where it is;
+* steering: the pure-pursuit curvature ``kappa = 2 e_y / max(d^2, L^2)`` gives the
+  desired yaw rate ``r_d = v kappa`` (also right when backing up, v < 0), inverted
+  through the steady state of Eq. 16, ``sin delta = c_r r_d |r_d| / (b T)``, plus rate
+  feedback ``k_r (r_d - r)``; the sign flips with T because Eq. 16 turns the car with
+  ``T sin delta``.
 
-Both outputs are clipped by the model's input limits; with T < 0 the steering sign is
-flipped because Eq. 16 turns the car with ``T sin delta``.
+Every branch of the law is continuous in the state, so small measurement noise gives
+small changes of the input: the planner's prediction and the noisy execution stay
+close. ``psi_d`` is not used by this law (the heading follows the path); it is kept in
+the reference for the correction h of Eq. 21.
 """
 
 from __future__ import annotations
@@ -30,16 +33,18 @@ from mrptree.models.car import NU, NX, CarParams
 @dataclass(frozen=True)
 class CarControllerParams:
     speed_gain_1_s: float = 1.2
-    velocity_gain_1_s: float = 2.0
+    """k_p: desired speed per metre of along-track error."""
+    velocity_gain_1_s: float = 4.0
+    """k_v: speed feedback; with the force limit it sets the braking."""
     max_speed_m_s: float = 1.2
-    turn_speed_m_s: float = 0.3
-    heading_gain_1_s: float = 2.0
-    rate_gain: float = 0.5
-    stop_radius_m: float = 0.25
-    behind_stop_radius_m: float = 1.0
     max_reverse_speed_m_s: float = 0.5
-    brake_gain_1_s: float = 8.0
-    """Speed feedback gain when holding (braking); saturates at the force limit."""
+    lookahead_min_m: float = 1.0
+    """L: pure-pursuit distance floor (limits the curvature near the point)."""
+    rate_gain: float = 0.5
+    """k_r: yaw-rate feedback on the steering angle (rad per rad/s)."""
+
+
+NC = 6
 
 
 @njit(cache=True)
@@ -52,39 +57,16 @@ def car_control(x, ref, P, C, out):  # pragma: no cover - compiled
     dx = ref[0] - x[0]
     dy = ref[1] - x[1]
     psi = x[3]
-    dist = math.sqrt(dx * dx + dy * dy)
-    hold = False
-    if dist < C[6]:
-        hold = True
-        epsi = ref[2] - psi
-    else:
-        epsi = math.atan2(dy, dx) - psi
-    epsi = math.atan2(math.sin(epsi), math.cos(epsi))
-    ce = math.cos(epsi)
-    reverse = False
-    if not hold and ce < 0.0:
-        if dist < C[7]:
-            hold = True
-        else:
-            reverse = True
-            epsi = math.atan2(math.sin(epsi + math.pi), math.cos(epsi + math.pi))
-    if hold:
-        vd = 0.0
-    elif reverse:
-        vd = -min(max(C[0] * dist * (-ce), C[3]), C[8])
-    else:
-        vd = min(max(C[0] * dist * ce, C[3]), C[2])
-    if hold:
-        T = -m * C[9] * x[2]
-    else:
-        T = c * vd * abs(vd) + m * C[1] * (vd - x[2])
+    cp = math.cos(psi)
+    sp = math.sin(psi)
+    ex = cp * dx + sp * dy
+    ey = -sp * dx + cp * dy
+    vd = min(max(C[0] * ex, -C[3]), C[2])
+    T = c * vd * abs(vd) + m * C[1] * (vd - x[2])
     T = min(max(T, -P[6]), P[6])
-    rd = C[4] * epsi
-    if reverse:
-        rd = -rd  # backing up: the heading turns opposite to the rear's bearing error
-    if hold:
-        rd = 0.0
-    if abs(T) > 1e-6:
+    d2 = max(dx * dx + dy * dy, C[4] * C[4])
+    rd = x[2] * 2.0 * ey / d2
+    if abs(T) > 1e-9:
         sd = cr * rd * abs(rd) / (b * abs(T))
         sd = min(max(sd, -1.0), 1.0)
         delta = math.asin(sd) + C[5] * (rd - x[4])
@@ -115,13 +97,9 @@ class CarController:
                 c.speed_gain_1_s,
                 c.velocity_gain_1_s,
                 c.max_speed_m_s,
-                c.turn_speed_m_s,
-                c.heading_gain_1_s,
-                c.rate_gain,
-                c.stop_radius_m,
-                c.behind_stop_radius_m,
                 c.max_reverse_speed_m_s,
-                c.brake_gain_1_s,
+                c.lookahead_min_m,
+                c.rate_gain,
             ]
         )
 
@@ -133,7 +111,7 @@ class CarController:
         rb = np.ascontiguousarray(np.broadcast_to(ref, (*batch, 3)).reshape(-1, 3))
         n = xb.shape[0]
         P = np.ascontiguousarray(np.broadcast_to(self.params.array, (n, self.params.array.size)))
-        C = np.ascontiguousarray(np.broadcast_to(self.packed, (n, 10)))
+        C = np.ascontiguousarray(np.broadcast_to(self.packed, (n, NC)))
         out = np.empty((n, NU))
         _car_control_batch(xb, rb, P, C, out)
         return out.reshape(*batch, NU)

@@ -349,7 +349,10 @@ def decode(
     state_sizes: Mapping[int, int],
     max_abs_state: float = 1e4,
 ) -> TeamMessage:
-    """Parse and validate one frame. Raises only :class:`MessageError` (see module docstring)."""
+    """Parse and validate one frame. Raises only :class:`MessageError` (see module docstring).
+
+    A ``key`` shorter than :data:`MIN_KEY_BYTES` is a configuration error (reason ``"key"``).
+    """
     key = _check_key(key)
     try:
         return _decode(data, key, team_id, state_sizes, max_abs_state)

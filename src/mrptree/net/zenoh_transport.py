@@ -61,6 +61,7 @@ import logging
 import re
 import threading
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -88,6 +89,51 @@ def _import_zenoh() -> Any:
     except ImportError as exc:
         raise ImportError(_INSTALL_HINT) from exc
     return zenoh
+
+
+# Zenoh runs Python subscriber callbacks on a non-daemon thread that lives as long as the
+# subscriber, so a transport left open would make the interpreter hang at exit. Open transports
+# are therefore closed just before Python joins non-daemon threads (``threading._register_atexit``
+# runs there; plain ``atexit`` would run too late), and the callback only holds a weak reference
+# to its transport so that an unreferenced transport can be garbage-collected (and closed).
+_OPEN: weakref.WeakSet[ZenohTransport] = weakref.WeakSet()
+_atexit_lock = threading.Lock()
+_atexit_registered = False
+
+
+def _close_all_open() -> None:
+    for t in list(_OPEN):
+        try:
+            t.close()
+        except Exception:  # pragma: no cover - best effort at exit
+            pass
+
+
+def _register_atexit() -> None:
+    global _atexit_registered
+    with _atexit_lock:
+        if _atexit_registered:
+            return
+        register = getattr(threading, "_register_atexit", None)
+        if register is not None:
+            try:
+                register(_close_all_open)
+            except RuntimeError:  # interpreter already shutting down
+                return
+        else:  # pragma: no cover - all supported Pythons have it
+            import atexit
+
+            atexit.register(_close_all_open)
+        _atexit_registered = True
+
+
+def _weak_callback(ref: weakref.ref[ZenohTransport]) -> Callable[[Any], None]:
+    def on_sample(sample: Any) -> None:
+        t = ref()
+        if t is not None:
+            t._on_sample(sample)
+
+    return on_sample
 
 
 def _endpoint_list(name: str, endpoints: Sequence[str]) -> list[str]:
@@ -178,13 +224,17 @@ class ZenohTransport:
         config = zenoh_config(
             listen=listen, connect=connect, multicast_scouting=multicast_scouting, mode=mode
         )
+        _register_atexit()
+        self._publisher = None
+        self._subscriber = None
         t0 = time.perf_counter()
         self._session = zenoh.open(config)
         self.open_time_s = time.perf_counter() - t0
-        self._publisher = None
-        self._subscriber = None
+        _OPEN.add(self)
         try:
-            self._subscriber = self._session.declare_subscriber(self.subscribe_key, self._on_sample)
+            self._subscriber = self._session.declare_subscriber(
+                self.subscribe_key, _weak_callback(weakref.ref(self))
+            )
             if self.publish_key is not None:
                 self._publisher = self._session.declare_publisher(
                     self.publish_key,
@@ -258,6 +308,17 @@ class ZenohTransport:
             self._session.close()
         except Exception as exc:  # pragma: no cover
             _log.debug("zenoh session close failed: %s", exc)
+        _OPEN.discard(self)
+
+    def __del__(self) -> None:
+        # An unreferenced transport that was never closed: release the session (and with it the
+        # callback thread). Attributes may be missing if __init__ failed early.
+        if getattr(self, "_closed", True) or not hasattr(self, "_session"):
+            return
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - never raise from __del__
+            pass
 
     @property
     def closed(self) -> bool:

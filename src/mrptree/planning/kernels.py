@@ -113,25 +113,20 @@ RELAX_FRACTION = 0.5
 """A constraint whose slack at a segment's start is below this fraction of the margin
 (a root reset near an obstacle) is relaxed to its floor for that segment (hysteresis)."""
 
-CREEP_M = 0.05
-"""How much worse than at its start a relaxed constraint may get (braking inertia)."""
-
-
 @njit(cache=True)
-def slack_floor(nA, nG, tm, start, creep, floor):  # pragma: no cover - compiled
+def slack_floor(nA, nG, tm, start, floor):  # pragma: no cover - compiled
     """Lowest slack allowed for a constraint relaxed at a segment's start.
 
-    Obstacles: half the margin band (the body keeps half the margin); pairs (relaxed
-    only when already closer than rho): no closer than at the start. Never more than
-    ``creep`` below the start slack, where
-    ``creep`` is ``CREEP_M`` for a segment from a measured state (a reset root, the
-    lazy check) and 0 inside the tree, so margins cannot erode along a chain.
+    Obstacles: half the margin band (the body keeps half the margin), or the start slack
+    if that is already lower; pairs (relaxed only when already closer than rho): no
+    closer than at the start. The floor never goes below the start, so repeated resets
+    cannot erode a margin step by step.
     """
     margin = tm[10][7]
     for i in range(nA + nG):
-        floor[i] = min(-0.5 * margin, start[i] - creep)
+        floor[i] = min(-0.5 * margin, start[i])
     for i in range(nA + nG, nA + nG + 3):
-        floor[i] = start[i] - creep
+        floor[i] = start[i]
 
 
 @njit(cache=True)
@@ -261,22 +256,22 @@ def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _start_relaxation(x0, nA, nG, tm, posA, posG, creep):  # pragma: no cover - compiled
+def _start_relaxation(x0, nA, nG, tm, posA, posG):  # pragma: no cover - compiled
     cur = np.empty(nA + nG + 3)
     team_slack(x0, nA, nG, tm, posA, posG, cur)
     floor = np.empty(nA + nG + 3)
-    slack_floor(nA, nG, tm, cur, creep, floor)
+    slack_floor(nA, nG, tm, cur, floor)
     relaxed = cur < RELAX_FRACTION * tm[10][7]
     relaxed[nA + nG :] = cur[nA + nG :] < 0.0
     return relaxed, floor
 
 
 @njit(cache=True)
-def _start_ref_relaxation(refA, refG, tm, creep):  # pragma: no cover - compiled
+def _start_ref_relaxation(refA, refG, tm):  # pragma: no cover - compiled
     n = refA.shape[0] + refG.shape[0]
     cur = np.empty(n)
     ref_slack(refA, refG, tm, cur)
-    floor = np.minimum(np.full(n, -0.5 * tm[10][7]), cur - creep)
+    floor = np.minimum(np.full(n, -0.5 * tm[10][7]), cur)
     return cur < RELAX_FRACTION * tm[10][7], floor
 
 
@@ -305,7 +300,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
         refG[i, 2] = x0[o + 3]
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, 0.0)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     wind = np.zeros(3)
@@ -319,7 +314,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def expand_segment(
-    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps, creep,
+    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
     out_c, out_h, out_x,
 ):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
@@ -345,9 +340,9 @@ def expand_segment(
     posG = np.empty((nG, 2))
     wind = np.zeros(3)
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, creep)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
     formation_refs(c0, h0, SA, bA, yawA, SG, bG, refA, refG)
-    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm, creep)
+    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm)
     rcur = np.empty(nA + nG)
     count = 0
     for j in range(n_max):
@@ -408,8 +403,8 @@ def check_path(
     wind = np.zeros(3)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, CREEP_M)
-    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm, CREEP_M)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm)
     rcur = np.empty(nA + nG)
     for j in range(n_steps):
         ref_slack(refsA[j], refsG[j], tm, rcur)
