@@ -30,6 +30,7 @@ import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.kernels import (
+    ESCAPE_TOLERANCE_M,
     check_path,
     expand_segment,
     refs_free,
@@ -37,7 +38,7 @@ from mrptree.planning.kernels import (
     team_cycle,
 )
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
-from mrptree.planning.tree import Tree
+from mrptree.planning.tree import ROOT_J, Tree
 from mrptree.sampling import Sampler
 from mrptree.team import Team
 
@@ -81,6 +82,7 @@ class Agent:
                  alpha: float | None = None, seed: int | None = None) -> None:
         self.team = team
         sc = team.scenario
+        self._original_scenario = sc
         self.robot = robot
         pl = sc.planner
         if budget is None:
@@ -106,6 +108,12 @@ class Agent:
         self.committed_fp = 0
         self.fp_history: dict[int, int] = {}
         self._safety_refs: tuple[np.ndarray, np.ndarray] | None = None
+        self._resync_at: int | None = None
+        self.resyncs = 0
+        self.extra_obstacles = np.zeros((0, 6))
+        self.ids: list[int] = list(team.order)
+        """Robot ids (scenario indices of the original team) in the current team order."""
+        self.removed: list[int] = []
         self._x0 = team.initial_states()
         self._hold = [Team.safety_reference(x) for x in self._x0]
         self._enter_stage(0, self._x0, tick=0)
@@ -122,7 +130,7 @@ class Agent:
         self._safety_refs = None
         st = self.stages[si]
         f = st.formation
-        self.tm = self.team.kernel_tuple(st.activeA, st.activeG)
+        self.tm = self._kernel_tuple(st)
         nx = 12 * st.activeA.size + 5 * st.activeG.size
         self.tree = Tree(f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes)
         self._bufC = np.empty((self.horizon_nodes, f.dim))
@@ -145,6 +153,72 @@ class Agent:
             self.cost_to_go = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
         self._reset_root(team_x, tick)
 
+    def remove_robots(self, robot_ids: list[int], states_by_id: dict[int, np.ndarray], tick: int) -> None:
+        """Remove failed robots from the team (a rule every survivor applies identically).
+
+        ``robot_ids`` are original robot ids (scenario indices); ``states_by_id`` holds the
+        broadcast state of every survivor at ``tick``. The team model, the stages and the
+        formations are rebuilt without them and the tree is reset from those states, so
+        survivors that agree on who failed and on the states agree on the new tree.
+        """
+        dead = {int(i) for i in robot_ids} - set(self.removed)
+        if not dead:
+            return
+        self.removed = sorted(set(self.removed) | dead)
+        sc0 = self._original_scenario
+        keep = [i for i in range(len(sc0.robots)) if i not in self.removed]
+        if self.robot is not None and self.ids[self.robot] in dead:
+            raise ValueError("an agent cannot remove its own robot")
+        own = None if self.robot is None else self.ids[self.robot]
+        sc = sc0.model_copy(update={"robots": [sc0.robots[i] for i in keep]})
+        team = Team(sc)
+        self.team = team
+        self.ids = [keep[i] for i in team.order]
+        self.robot = None if own is None else self.ids.index(own)
+        self.stages = plan_stages(team)
+        x0_all = Team(sc0).initial_states()
+        order0 = Team(sc0).order
+        self._x0 = [x0_all[order0.index(i)] for i in self.ids]
+        self._hold = [Team.safety_reference(x) for x in self._x0]
+        team_x = [np.asarray(states_by_id.get(i, self._x0[t]), dtype=np.float64)
+                  for t, i in enumerate(self.ids)]
+        si = self.stage_index
+        while si < len(self.stages) - 1 and self.stages[si].active.size == 0:
+            si += 1
+        self._enter_stage(si, team_x, tick)
+        self.expand(sc.planner.initial_samples)
+        self.committed_fp = self.tree.fingerprint()
+
+    def request_resync(self, tick: int) -> None:
+        """Reset the tree from the broadcast states of ``tick`` (when that cycle runs).
+
+        Called by every robot that detects a fingerprint mismatch; since all of them see
+        the mismatch in the same tick and reset from the same broadcast states, their
+        trees agree again afterwards.
+        """
+        if self._resync_at is None or tick < self._resync_at:
+            self._resync_at = int(tick)
+
+    def set_extra_obstacles(self, boxes: np.ndarray) -> None:
+        """Obstacles that appear (or vanish) during the mission, (m, 6) boxes.
+
+        Every agent must be given the same boxes at the same tick (they are shared
+        knowledge, like the map); the lazy check then removes the parts of the tree that
+        run into them.
+        """
+        self.extra_obstacles = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
+        self.tm = self._kernel_tuple(self.stage)
+
+    def _kernel_tuple(self, st: StagePlan) -> tuple:
+        tm = self.team.kernel_tuple(st.activeA, st.activeG)
+        if self.extra_obstacles.shape[0]:
+            w = self.team.world
+            b3 = np.ascontiguousarray(np.vstack([tm[7], self.extra_obstacles]))
+            ground = self.extra_obstacles[self.extra_obstacles[:, 2] < w.ground_clearance_m]
+            b2 = np.ascontiguousarray(np.vstack([tm[8], ground]))
+            tm = (*tm[:7], b3, b2, *tm[9:])
+        return tm
+
     def _pack(self, team_x: list[np.ndarray]) -> np.ndarray:
         st = self.stage
         return np.concatenate([team_x[t] for t in st.active]) if st.active.size else np.zeros(0)
@@ -161,12 +235,35 @@ class Agent:
             o += 5
         return out
 
+    def _free_centre(self, c: np.ndarray, search_m: float = 1.5) -> np.ndarray:
+        """The least-squares centre, or the nearest centre within ``search_m`` whose slots
+        are all in W_free (on a 0.25 m lattice, deterministic), so that a reset root does
+        not start with references inside obstacles."""
+        f = self.stage.formation
+        ra, rg = f.references(c, 0.0)
+        if refs_free(ra, rg, self.tm):
+            return c
+        step = 0.25
+        n = int(search_m / step)
+        offs = sorted(
+            ((i * step, j * step) for i in range(-n, n + 1) for j in range(-n, n + 1)),
+            key=lambda o: (o[0] ** 2 + o[1] ** 2, o[0], o[1]),
+        )
+        for dx, dy in offs[1:]:
+            q = c.copy()
+            q[0] += dx
+            q[1] += dy
+            ra, rg = f.references(q, 0.0)
+            if refs_free(ra, rg, self.tm):
+                return q
+        return c
+
     def _reset_root(self, team_x: list[np.ndarray], tick: int) -> None:
         st = self.stage
         x = self._pack(team_x)
         pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
         pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
-        c = st.formation.centre_of(pa, pg)
+        c = self._free_centre(st.formation.centre_of(pa, pg))
         h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
         self.tree.set_root(c, h, x, tick, self.k, float(self.cost_to_go(c)[0]))
 
@@ -185,7 +282,9 @@ class Agent:
             m = expand_segment(
                 tree.C[near], float(tree.H[near]), tree.X[near], s, st.goal_c, st.goal_r_tree,
                 f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes, f.gain, f.speed,
-                EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX,
+                EPS_SAMPLE_M,
+                ESCAPE_TOLERANCE_M if (int(tree.key[near]) & ROOT_J) == ROOT_J else 0.0,
+                self._bufC, self._bufH, self._bufX,
             )
             if m:
                 C = self._bufC[:m]
@@ -218,6 +317,18 @@ class Agent:
                 m = p if p is not None else self._x0[t]
             team_x.append(np.asarray(m, dtype=np.float64))
         st = self.stage
+        if self._resync_at == tick:
+            # determinism rule 4: a team reset from this tick's broadcast states, done by
+            # every robot that saw the mismatch, identically
+            self._resync_at = None
+            self.resyncs += 1
+            events.append("resync")
+            self._safety_refs = None
+            self._reset_root(team_x, tick)
+            self.expand(self.team.scenario.planner.initial_samples)
+            k_team = self.k
+            tree = self.tree
+            pred = self._unpack(tree.X[tree.root].copy())
         # -- stage switch on the root (shared data) --
         if not self.arrived and tree.hgoal[tree.root] == 0.0:
             self.stage_reached[st.index] = tick
@@ -251,8 +362,11 @@ class Agent:
                 if self._safety_refs is None:
                     # latch the stop point: hovering/braking at a fixed point, not at the
                     # latest (noisy, wind-blown) measurement, which would make the team drift
+                    # UAVs hover at the planned position (the wind offset of the measured
+                    # one would otherwise be latched in and doubled); UGVs brake where they are
                     self._safety_refs = (
-                        np.array([Team.safety_reference(team_x[t]) for t in st.activeA]).reshape(-1, 4),
+                        np.array([Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
+                                  for t in st.activeA]).reshape(-1, 4),
                         np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
                     )
                 ra, rg = self._safety_refs
@@ -333,8 +447,9 @@ class Agent:
         """Best path after the lazy check (may remove infeasible subtrees)."""
         tree = self.tree
         st = self.stage
+        w = self.team.scenario.planner.path_time_weight * st.formation.speed * self.cycle_s
         for _ in range(16):
-            best = tree.best_node()
+            best = tree.best_node(w)
             path = tree.path_to(best)
             if len(path) < 2 or self.lazy_nodes == 0:
                 return path

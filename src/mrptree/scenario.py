@@ -102,7 +102,7 @@ NOISE_PROFILES: dict[str, dict[str, Any]] = {
     "default": dict(
         attitude_std_rad=0.07,
         rate_std_rad_s=0.28,
-        position_walk_std_m=0.1,
+        position_walk_std_m=0.05,
         velocity_walk_std_m_s=0.05,
         walk_time_constant_s=20.0,
         filter_time_constant_s=0.05,
@@ -147,6 +147,8 @@ class Planner(_Strict):
     goal_bias: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
     max_nodes: Annotated[int, Field(ge=100)] = 50000
     heuristic: Literal["euclidean", "geodesic"] = "euclidean"
+    path_time_weight: Annotated[float, Field(ge=0.0)] = 0.5
+    """Best path minimises cost-to-go + weight * (time along the path * formation speed)."""
     """Cost-to-go used to choose the best path (see mrptree.planning.heuristic)."""
     lazy_check_s: NonNegFloat = 1.0
     """How far ahead the lazy check propagates the measured team along the path."""
@@ -155,7 +157,7 @@ class Planner(_Strict):
 class Constraints(_Strict):
     uav_rho_m: PosFloat = 1.0
     ugv_rho_m: PosFloat = 1.2
-    obstacle_margin_m: NonNegFloat = 0.4
+    obstacle_margin_m: NonNegFloat = 0.5
     """Planning clearance added to every robot's radius against obstacles and walls."""
     pair_margin_m: NonNegFloat = 0.3
     """Planning adds this to rho; violations are counted on true states against rho."""

@@ -122,6 +122,7 @@ class Team:
                 float(t.substeps),
                 t.cycle_s,
                 margin,
+                pm,
             ]
         )
         c = np.ascontiguousarray

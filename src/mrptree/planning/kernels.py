@@ -7,7 +7,8 @@ bit-identical across runs and processes: every robot computes the same tree.
 
 The team is passed as a tuple ``tm`` of arrays (see :class:`mrptree.team.Team`):
 ``(PA, KA, CA, radA, PG, CG, radG, boxes3, boxes2, size, consts)`` with
-``consts = [rho_uav, rho_ugv, rho_cross, pairs_all, dt, substeps, cycle, margin]``.
+``consts = [rho_uav, rho_ugv, rho_cross, pairs_all, dt, substeps, cycle, margin, pair_margin]``
+(the rho entries include the pair margin).
 The team state is flat: UAV states (nA x 12) then UGV states (nG x 5).
 """
 
@@ -109,41 +110,56 @@ def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
     return slack
 
 
+HARD_CLEARANCE_M = 0.2
+"""Absolute floor: no plan ever brings a body closer than this to an obstacle."""
+
+ESCAPE_TOLERANCE_M = 0.02
+"""How much worse a start below its hard floor may get while it escapes."""
+
+HARD_PAIR_FRACTION = 0.8
+"""Absolute floor: no plan ever brings a constrained pair closer than this * rho."""
+
 RELAX_FRACTION = 0.5
-"""A constraint whose slack at a segment's start is below this fraction of the margin
-(a root reset near an obstacle) is relaxed to its floor for that segment (hysteresis)."""
+"""An obstacle constraint whose slack at a segment's start is below this fraction of
+the margin is relaxed (down to the hard floor) until it is back above it (hysteresis)."""
 
 @njit(cache=True)
-def slack_floor(nA, nG, tm, start, floor):  # pragma: no cover - compiled
-    """Lowest slack allowed for a constraint relaxed at a segment's start.
+def slack_floor(nA, nG, tm, start, tol, floor):  # pragma: no cover - compiled
+    """Lowest slack allowed for a constraint relaxed at a segment's start: the hard floors.
 
-    Obstacles: half the margin band (the body keeps half the margin), or the start slack
-    if that is already lower; pairs (relaxed only when already closer than rho): no
-    closer than at the start. The floor never goes below the start, so repeated resets
-    cannot erode a margin step by step.
+    Obstacles: the body keeps ``HARD_CLEARANCE_M``; pairs: ``HARD_PAIR_FRACTION * rho``.
+    A start already below its hard floor may not get worse than it is, give or take
+    ``tol``: ``ESCAPE_TOLERANCE_M`` for a segment from a measured state (a reset root
+    blown or measured too close, the lazy check), 0 inside the tree, so that the
+    tolerance cannot compound along a chain of nodes.
     """
     margin = tm[10][7]
     for i in range(nA + nG):
-        floor[i] = min(-0.5 * margin, start[i])
-    for i in range(nA + nG, nA + nG + 3):
-        floor[i] = start[i]
+        floor[i] = min(-margin + HARD_CLEARANCE_M, start[i] - tol)
+    pm = tm[10][8]
+    for q in range(3):
+        rho = tm[10][q] - pm
+        i = nA + nG + q
+        floor[i] = min(-pm - (1.0 - HARD_PAIR_FRACTION) * rho, start[i] - tol)
 
 
 @njit(cache=True)
-def soft_ok(cur, relaxed, floor):  # pragma: no cover - compiled
+def soft_ok(cur, relaxed, floor, clear):  # pragma: no cover - compiled
     """Every slack >= 0, except relaxed ones, which must stay above their floor.
 
-    ``relaxed[i]`` starts True for constraints violated, or nearly violated
-    (``RELAX_FRACTION``), at the start of a segment (a reset root measured inside or at
-    the edge of a margin because of noise or braking) and is cleared for good once the
-    constraint is met again; a robot that starts well clear may never enter a band.
+    The planning margins are a band around every obstacle (and rho + pair margin around
+    every robot). A plan that starts well clear may never enter a band. A plan that
+    starts inside or near one (a reset root measured there, because of noise, wind or
+    braking) has that constraint *relaxed*: it may move within the band down to the hard
+    floor, and the relaxation ends for good once the slack is back above ``clear[i]``.
+    Hard floors bound what repeated resets could erode.
     """
     for i in range(cur.shape[0]):
         if cur[i] < 0.0:
             if not relaxed[i] or cur[i] < floor[i]:
                 return False
     for i in range(cur.shape[0]):
-        if cur[i] >= 0.0:
+        if cur[i] >= clear[i]:
             relaxed[i] = False
     return True
 
@@ -153,11 +169,13 @@ def team_feasible(x, nA, nG, tm, posA, posG, relaxed, floor, cur):  # pragma: no
     """Feasibility of a team state (Alg. 1 line 8 and Eq. 4).
 
     Every robot at least its planning radius (body + margin) from every obstacle and
-    wall, and every constrained pair at least rho apart, with the start-of-segment
-    relaxation of :func:`soft_ok`.
+    wall, and every constrained pair at least rho (+ pair margin) apart, with the
+    start-of-segment relaxation of :func:`soft_ok`. ``floor`` holds the floors in its
+    first half and the clearing thresholds in its second half.
     """
     team_slack(x, nA, nG, tm, posA, posG, cur)
-    return soft_ok(cur, relaxed, floor)
+    m = cur.shape[0]
+    return soft_ok(cur, relaxed, floor[:m], floor[m:])
 
 
 @njit(cache=True)
@@ -256,13 +274,19 @@ def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _start_relaxation(x0, nA, nG, tm, posA, posG):  # pragma: no cover - compiled
-    cur = np.empty(nA + nG + 3)
+def _start_relaxation(x0, nA, nG, tm, posA, posG, tol):  # pragma: no cover - compiled
+    m = nA + nG + 3
+    cur = np.empty(m)
     team_slack(x0, nA, nG, tm, posA, posG, cur)
-    floor = np.empty(nA + nG + 3)
-    slack_floor(nA, nG, tm, cur, floor)
-    relaxed = cur < RELAX_FRACTION * tm[10][7]
-    relaxed[nA + nG :] = cur[nA + nG :] < 0.0
+    floor = np.empty(2 * m)
+    slack_floor(nA, nG, tm, cur, tol, floor)
+    relaxed = np.empty(m, dtype=np.bool_)
+    for i in range(nA + nG):
+        floor[m + i] = RELAX_FRACTION * tm[10][7]
+        relaxed[i] = cur[i] < floor[m + i]
+    for i in range(nA + nG, m):
+        floor[m + i] = 0.0
+        relaxed[i] = cur[i] < 0.0
     return relaxed, floor
 
 
@@ -271,8 +295,10 @@ def _start_ref_relaxation(refA, refG, tm):  # pragma: no cover - compiled
     n = refA.shape[0] + refG.shape[0]
     cur = np.empty(n)
     ref_slack(refA, refG, tm, cur)
-    floor = np.minimum(np.full(n, -0.5 * tm[10][7]), cur)
-    return cur < RELAX_FRACTION * tm[10][7], floor
+    # references are virtual targets: a relaxed one may come down to the body radius
+    floor = np.full(n, -tm[10][7])
+    clear = np.full(n, RELAX_FRACTION * tm[10][7])
+    return cur < clear, np.concatenate((floor, clear))
 
 
 STOP_CYCLES = 15
@@ -300,7 +326,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
         refG[i, 2] = x0[o + 3]
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, 0.0)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     wind = np.zeros(3)
@@ -314,7 +340,7 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def expand_segment(
-    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
+    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps, tol,
     out_c, out_h, out_x,
 ):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
@@ -340,7 +366,7 @@ def expand_segment(
     posG = np.empty((nG, 2))
     wind = np.zeros(3)
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, tol)
     formation_refs(c0, h0, SA, bA, yawA, SG, bG, refA, refG)
     rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm)
     rcur = np.empty(nA + nG)
@@ -365,7 +391,7 @@ def expand_segment(
             c[d] += (s[d] - c[d]) / dist * step
         formation_refs(c, h, SA, bA, yawA, SG, bG, refA, refG)
         ref_slack(refA, refG, tm, rcur)
-        if not soft_ok(rcur, rrelaxed, rfloor):
+        if not soft_ok(rcur, rrelaxed, rfloor[: rcur.shape[0]], rfloor[rcur.shape[0] :]):
             break
         if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, relaxed, floor, xn):
             break
@@ -403,12 +429,12 @@ def check_path(
     wind = np.zeros(3)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG)
+    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, ESCAPE_TOLERANCE_M)
     rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm)
     rcur = np.empty(nA + nG)
     for j in range(n_steps):
         ref_slack(refsA[j], refsG[j], tm, rcur)
-        if not soft_ok(rcur, rrelaxed, rfloor):
+        if not soft_ok(rcur, rrelaxed, rfloor[: rcur.shape[0]], rfloor[rcur.shape[0] :]):
             return j
         if not team_cycle(x, refsA[j], refsG[j], nA, nG, tm, wind, True, posA, posG, relaxed,
                           floor, xn):

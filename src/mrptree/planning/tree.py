@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from mrptree.planning.kernels import hash_nodes
+from mrptree.planning.nnindex import NearestIndex
 
 J_BITS = 12
 ROOT_J = (1 << J_BITS) - 1
@@ -58,19 +59,22 @@ def _nearest_scan(C, alive, keys, n, q, groups):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _best_node(hgoal, ticks, keys, alive, n, root):  # pragma: no cover - compiled
+def _best_node(hgoal, ticks, keys, alive, n, root, time_weight):  # pragma: no cover - compiled
+    """argmin over alive non-root nodes of hgoal + time_weight * (tick - root tick);
+    ties: earliest tick, then smallest key."""
     best = -1
+    bestf = np.inf
+    t0 = ticks[root]
     for i in range(n):
         if not alive[i] or i == root:
             continue
-        if best < 0:
-            best = i
-            continue
-        if hgoal[i] < hgoal[best] or (
-            hgoal[i] == hgoal[best]
+        f = hgoal[i] + time_weight * (ticks[i] - t0)
+        if best < 0 or f < bestf or (
+            f == bestf
             and (ticks[i] < ticks[best] or (ticks[i] == ticks[best] and keys[i] < keys[best]))
         ):
             best = i
+            bestf = f
     return best
 
 
@@ -110,6 +114,8 @@ class Tree:
         self.n_alive = 0
         self.root = -1
         self._xor = np.uint64(0)
+        self.index = NearestIndex(self.dim, [(int(a), int(b), float(w)) for a, b, w in self.groups],
+                                  capacity=cap)
 
     # -- storage --------------------------------------------------------------------------
     def _grow(self, need: int) -> None:
@@ -165,6 +171,7 @@ class Tree:
                    keys, pkeys, hashes)
         self.hash[s] = hashes
         self._xor ^= np.bitwise_xor.reduce(hashes)
+        self.index.insert_many(s, np.ascontiguousarray(C, dtype=np.float64), keys)
         self.n += m
         self.n_alive += m
         return s
@@ -193,6 +200,8 @@ class Tree:
         self.n = 1
         self.n_alive = 1
         self.root = 0
+        self.index.clear()
+        self.index.insert(0, self.C[0], int(self.key[0]))
         return 0
 
     def _kill(self, mask: np.ndarray) -> None:
@@ -202,6 +211,7 @@ class Tree:
             self._xor ^= np.bitwise_xor.reduce(self.hash[: self.n][dead])
             self.alive[: self.n][dead] = False
             self.n_alive -= int(dead.sum())
+            self.index.remove_many(np.flatnonzero(dead))
 
     # -- operations of Alg. 2 --------------------------------------------------------------
     def cut_to_k(self, k_team: int) -> None:
@@ -240,19 +250,33 @@ class Tree:
         self.alive[idx.size : self.n] = False
         self.root = int(remap[self.root])
         self.n = int(idx.size)
+        self.index.clear()
+        self.index.insert_many(np.arange(self.n), np.ascontiguousarray(self.C[: self.n]),
+                               self.key[: self.n].copy())
 
     def nearest(self, q: np.ndarray) -> int:
-        """Alive node minimising Eq. 20 to ``q``; exact ties go to the smallest key."""
+        """Alive node minimising Eq. 20 to ``q``; exact ties go to the smallest key.
+
+        Uses the exact k-d tree index (:mod:`mrptree.planning.nnindex`), whose query cost
+        grows sublinearly with the tree.
+        """
+        return int(self.index.nearest(np.asarray(q, dtype=np.float64)))
+
+    def nearest_scan(self, q: np.ndarray) -> int:
+        """Reference brute-force scan (compiled) of :meth:`nearest`, for tests."""
         return int(_nearest_scan(self.C, self.alive, self.key, self.n, np.asarray(q, float), self.groups))
 
-    def best_node(self) -> int:
-        """Non-root node minimising the cost-to-go heuristic (ties: earliest tick, then key).
+    def best_node(self, time_weight: float = 0.0) -> int:
+        """Non-root node minimising ``cost-to-go + time_weight * ticks from the root``.
 
-        The root is excluded: at a local minimum of the heuristic the team must still move
-        along the most promising branch rather than stop. Returns the root when it has no
-        descendants (the path is then empty).
+        ``time_weight`` (m per tick) makes the choice prefer paths that get there sooner
+        over detours that end a little closer (A*-like ``f = g + h``). The root is
+        excluded: at a local minimum of the heuristic the team must still move along the
+        most promising branch rather than stop. Returns the root when it has no
+        descendants (the path is then empty). Ties: earliest tick, then smallest key.
         """
-        b = int(_best_node(self.hgoal, self.tick, self.key, self.alive, self.n, self.root))
+        b = int(_best_node(self.hgoal, self.tick, self.key, self.alive, self.n, self.root,
+                           float(time_weight)))
         return self.root if b < 0 else b
 
     def path_to(self, node: int) -> list[int]:

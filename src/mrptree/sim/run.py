@@ -65,6 +65,9 @@ class MissionRunner:
         max_duration_s: float | None = None,
         budgets: dict[int, int] | None = None,
         snapshot_every_s: float = 0.0,
+        tamper: Callable[[int, int, int, np.ndarray], np.ndarray] | None = None,
+        events: dict[int, Callable[[MissionRunner], None]] | None = None,
+        resync: bool = True,
     ) -> None:
         if seed is not None:
             scenario = scenario.model_copy(update={"seed": int(seed)})
@@ -102,8 +105,17 @@ class MissionRunner:
         self.messages = 0
         self.message_bytes = 0
         self.fp_mismatches = 0
-        self.late = Counter()
-        self.missing = Counter()
+        self.late: Counter = Counter()
+        self.missing: Counter = Counter()
+        self.tamper = tamper
+        self.resync = resync
+        self.scheduled = dict(events or {})
+
+    def set_extra_obstacles(self, boxes: np.ndarray) -> None:
+        """Make obstacles appear for every agent and in the simulated world."""
+        for a in self.agents:
+            a.set_extra_obstacles(boxes)
+        self.sim.set_extra_obstacles(boxes)
 
     def _budget(self, t: int, budgets: dict[int, int]) -> int:
         sc = self.scenario
@@ -142,11 +154,16 @@ class MissionRunner:
                 if m.tick != tick:
                     self.late[t] += 1
                     continue
-                team_meas[j] = np.asarray(m.state)
+                st_j = np.asarray(m.state)
+                if self.tamper is not None:
+                    st_j = self.tamper(tick, t, j, st_j)
+                team_meas[j] = st_j
                 ks.append(m.k)
                 prev = agent.fp_history.get(tick - 1)
                 if prev is not None and m.fingerprint != prev:
                     self.fp_mismatches += 1
+                    if self.resync:
+                        agent.request_resync(tick)
             self.missing[t] += sum(x is None for x in team_meas)
             results.append(agent.cycle(tick, team_meas, ks))
         return results
@@ -172,6 +189,8 @@ class MissionRunner:
         self._snap(snapshots, lead, 0, "initial configuration", None)
         last_stage = 0
         for tick in range(T):
+            if tick in self.scheduled:
+                self.scheduled[tick](self)
             meas = self.sim.measured()
             true = self.sim.true_states()
             c0 = time.perf_counter()
@@ -247,7 +266,8 @@ class MissionRunner:
     def _snap(self, snaps: list, agent: Agent, tick: int, label: str, _unused: Any) -> None:
         tree = agent.tree
         snap = tree.snapshot()
-        best = tree.best_node()
+        best = tree.best_node(agent.team.scenario.planner.path_time_weight
+                              * agent.stage.formation.speed * agent.cycle_s)
         path = tree.path_to(best) if best >= 0 else []
         snaps.append({
             "tick": int(tick), "t_s": tick * self.cycle_s, "label": label, "stage": agent.stage_index,
@@ -302,6 +322,7 @@ class MissionRunner:
             "messages_late": int(sum(self.late.values())),
             "messages_rejected": dict(guards_rej),
             "fingerprint_mismatches": mism,
+            "resyncs": int(max(a.resyncs for a in self.agents)),
             "agents_agree": len(fps) == 1,
             "tree_fingerprint": f"{lead.committed_fp:016x}",
             "mean_cycle_ms": round(float(cyc.mean()), 3),

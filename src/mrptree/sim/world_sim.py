@@ -199,6 +199,14 @@ class WorldSim:
         self.mG += b * dG
         self.mG[:, 3] = _wrap(self.mG[:, 3])
 
+    def set_extra_obstacles(self, boxes: np.ndarray) -> None:
+        """Obstacles that appear during the run (counted for collisions like the map)."""
+        w = self.team.world
+        extra = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
+        b3 = np.ascontiguousarray(np.vstack([w.obstacles, extra]))
+        b2 = np.ascontiguousarray(np.vstack([w.ground_obstacles, extra[extra[:, 2] < w.ground_clearance_m]]))
+        self._world = (b3, b2, self._world[2])
+
     # -- public ---------------------------------------------------------------------------
     def measured(self) -> list[np.ndarray]:
         """Measured (filtered) state of every robot, team order (copies)."""

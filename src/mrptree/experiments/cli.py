@@ -1,0 +1,152 @@
+"""``mrptree experiment NAME``: the studies of the paper's Sec. 5.4 (Figs. 4-7).
+
+Register with ``app.command()(experiment)``. Only light modules are imported here; the
+studies (numpy, matplotlib, the simulator) load when the command runs.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+class StudyName(str, Enum):
+    figure4 = "figure4"
+    figure5 = "figure5"
+    timing = "timing"
+    correction = "correction"
+    all = "all"
+
+
+class ExecutorKind(str, Enum):
+    local = "local"
+    dask = "dask"
+
+
+class NoiseProfile(str, Enum):
+    none = "none"
+    default = "default"
+    paper = "paper"
+
+
+def _sizes(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        sizes = [int(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise typer.BadParameter(
+            "give team sizes as integers separated by commas, e.g. 2,10,20", param_hint="--sizes"
+        ) from None
+    if not sizes or min(sizes) < 2:
+        raise typer.BadParameter("team sizes must be integers >= 2", param_hint="--sizes")
+    return sizes
+
+
+def experiment(
+    name: Annotated[
+        StudyName, typer.Argument(help="study: figure4, figure5, timing, correction, all")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="output directory (data, figures, report.md)")],
+    trials: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="trials (figure4/5: seeds, default 1; timing: per team size, default 40; "
+            "correction: pairs, default 200)",
+        ),
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option(min=1, help="local worker processes (default: the number of CPUs)")
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            min=0, help="first seed (trial i uses seed + i; default: the scenario's, timing 0)"
+        ),
+    ] = None,
+    executor: Annotated[
+        ExecutorKind, typer.Option(help="local process pool, or a Dask cluster (needs --scheduler)")
+    ] = ExecutorKind.local,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+    ] = None,
+    max_duration: Annotated[
+        float | None,
+        typer.Option(
+            min=0.1, help="mission time limit in s (default: the scenario's; correction 150)"
+        ),
+    ] = None,
+    noise: Annotated[
+        NoiseProfile | None, typer.Option(help="noise profile (default: the scenario's, 'default')")
+    ] = None,
+    sizes: Annotated[
+        str | None,
+        typer.Option(help="timing: team sizes, comma-separated (default 2,10,20,50,100,150,200)"),
+    ] = None,
+    cycles: Annotated[
+        int | None,
+        typer.Option(
+            min=3, help="timing: cycles per stage and trial (default 30, first 2 dropped)"
+        ),
+    ] = None,
+    budget: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="samples per cycle (timing: the same for every size, default 20; other "
+            "studies: default the scenario's)",
+        ),
+    ] = None,
+    scenario: Annotated[
+        str | None,
+        typer.Option(help="figure4/figure5/correction: another scenario (bundled name or path)"),
+    ] = None,
+) -> None:
+    """Run a study of the paper's Sec. 5.4 and write its data, figures and report.md.
+
+    Finished trials are kept in OUT/trials.jsonl: rerunning resumes an interrupted study
+    and only runs what is missing.
+    """
+    from rich.console import Console
+
+    from mrptree.experiments.engine import ExperimentError, make_executor
+    from mrptree.experiments.studies import StudyOptions, run_study
+
+    console = Console(stderr=True)
+    if executor is ExecutorKind.local and scheduler:
+        console.print("[yellow]note:[/] --scheduler is ignored without --executor dask")
+    opts = StudyOptions(
+        trials=trials,
+        seed=seed,
+        max_duration_s=max_duration,
+        noise=noise.value if noise else None,
+        sizes=_sizes(sizes),
+        cycles=cycles,
+        budget=budget,
+        jobs=jobs,
+        executor=executor.value,
+        scenario=scenario,
+    )
+    try:
+        with make_executor(executor.value, jobs, scheduler) as ex:
+            opts.jobs = getattr(ex, "mrptree_workers", jobs)
+            res = run_study(name.value, opts, out, ex)
+    except ExperimentError as e:
+        console.print(f"[bold red]error:[/] {e}", highlight=False)
+        raise typer.Exit(2) from None
+    st = res.stats
+    ran = len(st.executed) if st else 0
+    reused = len(st.reused) if st else 0
+    console.print(
+        f"{name.value}: {ran} trial(s) run, {reused} reused, {len(res.errors)} failed "
+        f"({st.wall_s if st else 0:.1f} s) -> {res.report}",
+        highlight=False,
+    )
+    raise typer.Exit(1 if res.errors else 0)
+
+
+__all__ = ["experiment"]

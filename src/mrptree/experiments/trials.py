@@ -1,0 +1,152 @@
+"""Worker functions: one trial each, ``fn(params: dict) -> dict`` (JSON-able).
+
+They run in worker processes (local pool or Dask), so they import the simulator lazily
+and return plain data. A result may carry ``"_artifacts"`` (numpy arrays for a figure),
+which the study stores beside the data file and drops from the row.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+MISSION_FIELDS = (
+    "scenario",
+    "seed",
+    "planners",
+    "alpha",
+    "noise_profile",
+    "mission_complete",
+    "completion_time_s",
+    "stages",
+    "collisions",
+    "min_separation_m",
+    "mean_prediction_error_m",
+    "mean_prediction_error_true_m",
+    "mean_tracking_error_m",
+    "safety_actions",
+    "cycles",
+    "mean_cycle_ms",
+    "max_cycle_ms",
+    "wall_time_s",
+)
+PANEL_LOG_KEYS = ("t", "true_uav", "true_ugv", "stage")
+
+
+def _scenario(params: dict[str, Any]):
+    from mrptree.scenario import load_scenario
+
+    overrides: dict[str, Any] = {}
+    if params.get("noise"):
+        overrides["noise"] = {"profile": params["noise"]}
+    return load_scenario(params["scenario"], **overrides)
+
+
+def mission_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One mission (shared planner): the summary fields of :data:`MISSION_FIELDS`.
+
+    params: scenario, seed, alpha (None: the scenario's), max_duration_s (None: the
+    scenario's), noise (None: the scenario's profile), budget (samples per cycle; None:
+    the scenario's), panels (None, "fig4", "fig5": also return the panel snapshots and
+    trajectories as ``_artifacts``).
+    """
+    from mrptree.sim.run import MissionRunner
+
+    sc = _scenario(params)
+    panels = params.get("panels")
+    budget = params.get("budget")
+    runner = MissionRunner(
+        sc,
+        seed=params.get("seed"),
+        alpha=params.get("alpha"),
+        planners="shared",
+        max_duration_s=params.get("max_duration_s"),
+        budgets={t: int(budget) for t in range(len(sc.robots))} if budget else None,
+        snapshot_every_s=float(params.get("snapshot_every_s", 1.0)) if panels else 0.0,
+    )
+    res = runner.run()
+    s = res.summary
+    out: dict[str, Any] = {k: s.get(k) for k in MISSION_FIELDS}
+    out["n_uav"] = runner.team.nA
+    out["n_ugv"] = runner.team.nG
+    out["cycle_s"] = runner.cycle_s
+    out["max_duration_s"] = runner.max_ticks * runner.cycle_s
+    out["budget"] = runner.agents[0].budget
+    if panels:
+        from mrptree.experiments.panels import select_panels
+
+        snaps = select_panels(res.snapshots, s, panels)
+        out["panels"] = [{k: p[k] for k in ("tick", "t_s", "label", "stage")} for p in snaps]
+        out["_artifacts"] = {
+            "log": {k: res.log[k] for k in PANEL_LOG_KEYS},
+            "snapshots": snaps,
+        }
+    return out
+
+
+def timing_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """Wall time of every Alg. 2 iteration for ``cycles`` cycles of one stage.
+
+    params: n (team size), stage ("search": the paper's mission from the start, the
+    tree holds the UAVs only; "rescue": the rescue-only mission, the whole team is in
+    the tree), seed, cycles, budget (samples per cycle), world ("sar" or "open"),
+    noise. Cycles whose stage is not the first of the mission are dropped.
+    """
+    import numpy as np
+
+    from mrptree.sim.run import MissionRunner
+
+    try:
+        from mrptree.teamgen import team_scenario
+    except ImportError as e:  # pragma: no cover - the module ships with mrptree
+        raise RuntimeError(
+            "the timing study needs mrptree.teamgen.team_scenario(n_robots, seed=, world=)"
+        ) from e
+    n = int(params["n"])
+    stage = params["stage"]
+    if stage not in ("search", "rescue"):
+        raise ValueError(f"stage must be 'search' or 'rescue', got {stage!r}")
+    sc = team_scenario(
+        n,
+        seed=int(params["seed"]),
+        world=params.get("world", "sar"),
+        samples_per_cycle=int(params["budget"]),
+        noise=params.get("noise") or "default",
+        mission="search-rescue" if stage == "search" else "rescue",
+    )
+    cycles = int(params["cycles"])
+    runner = MissionRunner(
+        sc,
+        planners="shared",
+        max_duration_s=cycles * sc.timing.cycle_s,
+        budgets={t: int(params["budget"]) for t in range(n)},
+    )
+    res = runner.run()
+    log = res.log
+    keep = np.asarray(log["stage"]) == 0
+    return {
+        "n": n,
+        "n_uav": runner.team.nA,
+        "n_ugv": runner.team.nG,
+        "robots_in_tree": runner.team.nA if stage == "search" else n,
+        "stage": stage,
+        "budget": runner.agents[0].budget,
+        "cycle_ms": [round(float(x), 4) for x in np.asarray(log["cycle_ms"])[keep]],
+        "cycles_other_stage": int((~keep).sum()),
+        "tree_nodes_mean": float(np.mean(log["tree_nodes"])) if len(log["tree_nodes"]) else 0.0,
+        "safety_actions": int(res.summary["safety_actions"]),
+        "world": params.get("world", "sar"),
+        "workspace_m": list(sc.workspace.size_m),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def echo_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """Test helper: returns its parameters; ``fail=True`` raises, ``sleep_s`` waits."""
+    import time
+
+    if params.get("sleep_s"):
+        time.sleep(float(params["sleep_s"]))
+    if params.get("fail"):
+        raise ValueError(f"trial asked to fail: {params.get('tag')}")
+    return {"echo": params, "pid": os.getpid()}

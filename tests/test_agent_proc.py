@@ -1,0 +1,243 @@
+"""One agent per robot (mrptree.net.agent_proc), run in threads over the in-memory bus.
+
+These tests exercise the agent loop without processes or Zenoh: equality with the in-process
+MissionRunner, the agreed removal of a silent peer, fingerprint-mismatch recovery, and the log
+format. The process-and-Zenoh tests are in test_launch.py and test_net_fuzz_agent.py.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mrptree.net.agent_proc import (
+    LOG_NAME,
+    _LogWriter,
+    load_scenario_arg,
+    read_agent_log,
+    read_snapshots,
+    run_agent,
+    team_key_expr,
+)
+from mrptree.net.launch import merge_logs
+from mrptree.net.messages import TeamMessage, decode, encode
+from mrptree.net.transport import MemoryBus
+from mrptree.scenario import load_scenario
+from mrptree.sim.run import MissionRunner
+from mrptree.team import Team
+
+KEY = b"k" * 32
+
+
+def small_team(names: list[str], path: Path) -> Path:
+    """The bundled 1 UAV + 4 UGV scenario reduced to ``names``, written as JSON."""
+    sc = load_scenario("sar_1uav_4ugv")
+    robots = [r for r in sc.robots if r.name in names]
+    data = sc.model_copy(update={"robots": robots, "name": "small"}).model_dump(mode="json")
+    path.write_text(json.dumps(data), encoding="utf-8")
+    return path
+
+
+class DeadAfter:
+    """Transport wrapper: after publishing the state of tick ``n``, the robot falls silent."""
+
+    def __init__(self, inner, n: int, key: bytes, team_id: str, sizes) -> None:
+        self.inner, self.n, self.key, self.team_id, self.sizes = inner, n, key, team_id, sizes
+        self.robot_id = inner.robot_id
+        self.silent = False
+
+    def publish(self, payload: bytes) -> None:
+        if self.silent:
+            return
+        m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
+        self.inner.publish(payload)
+        if m.kind == "state" and m.tick >= self.n:
+            self.silent = True
+
+    def receive(self) -> list[bytes]:
+        return self.inner.receive()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class WrongFingerprintAt:
+    """Transport wrapper: the state message of tick ``n`` carries a wrong fingerprint."""
+
+    def __init__(self, inner, n: int, key: bytes, team_id: str, sizes) -> None:
+        self.inner, self.n, self.key, self.team_id, self.sizes = inner, n, key, team_id, sizes
+        self.robot_id = inner.robot_id
+
+    def publish(self, payload: bytes) -> None:
+        m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
+        if m.kind == "state" and m.tick == self.n:
+            m = TeamMessage(team_id=m.team_id, robot_id=m.robot_id, tick=m.tick, k=m.k,
+                            state=m.state, fingerprint=m.fingerprint ^ 0xDEAD,
+                            send_time=m.send_time)
+            payload = encode(m, self.key)
+        self.inner.publish(payload)
+
+    def receive(self) -> list[bytes]:
+        return self.inner.receive()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, object]:
+    sc = load_scenario_arg(scen)
+    team = Team(sc)
+    bus = MemoryBus()
+    outcomes: dict[int, object] = {}
+    errors: list[BaseException] = []
+
+    def one(rid: int) -> None:
+        try:
+            tr = bus.endpoint(rid)
+            if wrap is not None:
+                tr = wrap(rid, tr, sc, team)
+            outcomes[rid] = run_agent(sc, rid, transport=tr, out_dir=out / f"robot{rid}",
+                                      key=KEY, linger_s=0.0, **kw)
+        except BaseException as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=one, args=(rid,)) for rid in range(team.n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not errors, errors
+    assert len(outcomes) == team.n
+    return outcomes
+
+
+def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
+    scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
+    outc = run_team_threads(scen, tmp_path, max_duration_s=4.0, peer_timeout_s=30.0)
+    assert all(o.reason == "max_duration" and o.exit_code == 0 for o in outc.values())
+    sc = load_scenario_arg(scen)
+    ref = MissionRunner(sc, planners="per-robot", max_duration_s=4.0).run()
+    summary, log, snaps = merge_logs(tmp_path, sc)
+    for k, a in ref.log.items():
+        if k == "cycle_ms":
+            continue
+        assert np.array_equal(a, log[k], equal_nan=a.dtype.kind == "f"), k
+    team = Team(sc)
+    for t, ag in enumerate(ref.agents):
+        ticks = read_agent_log(tmp_path / f"robot{team.order[t]}")["ticks"]
+        assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
+    for k in ("collisions", "min_separation_m", "mean_prediction_error_m",
+              "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
+              "safety_actions", "mission_complete"):
+        assert summary[k] == ref.summary[k], k
+    assert summary["fingerprint_disagreement_ticks"] == 0
+    assert snaps and snaps[0]["label"] == "initial configuration"
+    assert snaps[-1]["label"] == "end of run"
+
+
+def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Path) -> None:
+    scen = small_team(["uav0", "ugv0", "ugv1"], tmp_path / "three.json")
+    silent_robot, last = 2, 8
+
+    def wrap(rid, tr, sc, team):
+        if rid != silent_robot:
+            return tr
+        return DeadAfter(tr, last, KEY, sc.name[:32], team.state_sizes)
+
+    outc = run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=2.5, peer_timeout_s=0.15,
+                            dead_after_s=0.5)
+    D = 5
+    for rid in (0, 1):
+        o = outc[rid]
+        assert o.dead == {silent_robot: last + D + 1}, o
+        L = read_agent_log(tmp_path / f"robot{rid}")
+        texts = [e["text"] for e in L["events"]]
+        assert f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick " \
+               f"{last})" in texts
+        after = [r for r in L["ticks"] if r["tick"] > last + D]
+        assert after and all(silent_robot not in r["ids"] for r in after)
+        between = [r for r in L["ticks"] if last < r["tick"] <= last + D]
+        assert all(r["missing"] == [silent_robot] for r in between)
+    # the survivors agree on the tree after the removal
+    a = read_agent_log(tmp_path / "robot0")["ticks"]
+    b = read_agent_log(tmp_path / "robot1")["ticks"]
+    assert [r["fp"] for r in a] == [r["fp"] for r in b]
+    sc = load_scenario_arg(scen)
+    summary, _, _ = merge_logs(tmp_path, sc)
+    (d,) = summary["dead"]
+    assert d["robot"] == silent_robot and d["agreed"] and d["removed_at_tick"] == last + D + 1
+
+
+def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
+    scen = small_team(["uav0", "ugv0", "ugv1"], tmp_path / "three.json")
+    bad_tick = 5
+
+    def wrap(rid, tr, sc, team):
+        if rid != 1:
+            return tr
+        return WrongFingerprintAt(tr, bad_tick, KEY, sc.name[:32], team.state_sizes)
+
+    run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=30.0)
+    logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in range(3)}
+    # robots 0 and 2 see the wrong fingerprint at bad_tick and resync; then all see a mismatch
+    # in the next tick and resync from the same broadcast states
+    for rid in (0, 2):
+        assert logs[rid]["end"]["fp_mismatches"] >= 1
+        assert logs[rid]["end"]["resyncs"] >= 1
+    fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
+    assert fps[0][-1] == fps[1][-1] == fps[2][-1]
+    assert fps[0][bad_tick + 2:] == fps[1][bad_tick + 2:] == fps[2][bad_tick + 2:]
+
+
+def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
+    w = _LogWriter(tmp_path / LOG_NAME)
+    w.write({"type": "header", "robot_id": 0})
+    for t in range(3):
+        w.write({"type": "tick", "tick": t, "true": np.arange(3.0).tobytes()})
+    w.close()
+    raw = (tmp_path / LOG_NAME).read_bytes()
+    (tmp_path / LOG_NAME).write_bytes(raw[:-5])  # a writer killed in the middle of a record
+    L = read_agent_log(tmp_path)
+    assert L["header"] == {"type": "header", "robot_id": 0}
+    assert [r["tick"] for r in L["ticks"]] == [0, 1]
+    assert L["end"] is None
+    assert read_agent_log(tmp_path / "nothing")["ticks"] == []
+    assert read_snapshots(tmp_path) == []
+
+
+def test_argument_checks_and_helpers(tmp_path: Path) -> None:
+    scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
+    sc = load_scenario_arg(scen)
+    assert sc == load_scenario_arg(str(scen))
+    bus = MemoryBus()
+    with pytest.raises(ValueError, match="exactly one"):
+        run_agent(sc, 0, transport=bus.endpoint(0), out_dir=tmp_path, lockstep=True,
+                  realtime=True)
+    with pytest.raises(ValueError, match="robot_id"):
+        run_agent(sc, 7, transport=bus.endpoint(1), out_dir=tmp_path)
+    assert team_key_expr("sar 1/uav") == "sar_1_uav"
+    assert team_key_expr("") == "team"
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]", encoding="utf-8")
+    from mrptree.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"bad\.json"):
+        load_scenario_arg(bad)
+    bad.write_text("{not json", encoding="utf-8")
+    with pytest.raises(ScenarioError, match=r"bad\.json"):
+        load_scenario_arg(bad)
+
+
+def test_handshake_timeout_ends_with_its_exit_code(tmp_path: Path) -> None:
+    scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
+    bus = MemoryBus()
+    o = run_agent(load_scenario_arg(scen), 0, transport=bus.endpoint(0), out_dir=tmp_path,
+                  handshake_timeout_s=0.3, linger_s=0.0)
+    assert o.reason == "handshake_timeout" and o.exit_code == 3
+    L = read_agent_log(tmp_path)
+    assert L["end"]["reason"] == "handshake_timeout"
+    assert any("handshake failed" in e["text"] for e in L["events"])

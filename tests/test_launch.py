@@ -1,0 +1,320 @@
+"""``mrptree launch``: one OS process per robot over Zenoh on loopback (marked ``network``).
+
+The perfect-network run must equal the in-process per-robot MissionRunner bit for bit; faults
+(loss and delay, a killed robot, an agent that dies, Ctrl-C) must be survived or reported and
+must never leave processes behind. The command-line checks at the end need no network.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from mrptree.net.agent_proc import load_scenario_arg, read_agent_log
+from mrptree.net.launch import LaunchError, free_ports, launch, parse_kill
+from mrptree.net.netcli import agent as agent_cmd
+from mrptree.net.netcli import launch as launch_cmd
+from mrptree.runlog import load_run
+from mrptree.scenario import load_scenario
+from mrptree.sim.run import MissionRunner
+from mrptree.team import Team
+
+needs_zenoh = pytest.mark.skipif(
+    importlib.util.find_spec("zenoh") is None, reason="eclipse-zenoh not installed"
+)
+
+EQ_DURATION_S = 30.0
+SUMMARY_KEYS = ("collisions", "min_separation_m", "min_separation_uav_m", "min_separation_ugv_m",
+                "mean_prediction_error_m", "mean_prediction_error_true_m",
+                "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
+                "safety_actions", "mission_complete", "completion_time_s", "tree_nodes")
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover
+        return True
+    # a zombie (exited, not yet reaped by its parent) counts as gone
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def agent_pids(out: Path, n: int) -> list[int]:
+    pids = []
+    for rid in range(n):
+        h = read_agent_log(out / f"robot{rid}")["header"]
+        if h is not None:
+            pids.append(int(h["pid"]))
+    return pids
+
+
+def assert_equal_to_reference(out: Path, ref, sc) -> dict:
+    """The launched run in ``out`` equals the in-process run ``ref`` (bit for bit)."""
+    log, _ = load_run(out / "run.npz")
+    summary = json.loads((out / "summary.json").read_text())
+    for k, a in ref.log.items():
+        if k == "cycle_ms":
+            continue
+        b = log[k]
+        assert a.shape == b.shape, k
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
+    team = Team(sc)
+    for t, ag in enumerate(ref.agents):
+        ticks = read_agent_log(out / f"robot{team.order[t]}")["ticks"]
+        assert len(ticks) == len(ref.log["t"])
+        assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
+    for k in SUMMARY_KEYS:
+        assert summary[k] == ref.summary[k], k
+    return summary
+
+
+@pytest.fixture(scope="module")
+def sar():
+    return load_scenario("sar_1uav_4ugv")
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_lockstep_launch_equals_in_process_run(tmp_path: Path, sar) -> None:
+    t0 = time.perf_counter()
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path, max_duration_s=EQ_DURATION_S)
+    wall = time.perf_counter() - t0
+    assert s["processes"] == 5
+    assert set(s["exit_codes"].values()) == {0}
+    assert s["fingerprint_disagreement_ticks"] == 0
+    assert s["fingerprint_mismatches"] == 0 and s["agents_agree"]
+    assert s["messages_dropped"] == 0 and s["messages_late"] == 0
+    assert s["messages_rejected"] == {} or set(s["messages_rejected"]) <= {"stale"}
+    assert s["authenticated"]
+    ref = MissionRunner(sar, planners="per-robot", max_duration_s=EQ_DURATION_S).run()
+    assert_equal_to_reference(tmp_path, ref, sar)
+    log, _ = load_run(tmp_path / "run.npz")
+    assert log["alive"].all()
+    # every agent's fingerprint agrees every tick
+    assert (log["fingerprint"] == log["fingerprint"][:, :1]).all()
+    print(f"\nlaunch of {EQ_DURATION_S:.0f} s of sar_1uav_4ugv: {wall:.1f} s wall")
+
+
+@pytest.mark.slow
+@pytest.mark.network
+@needs_zenoh
+def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None:
+    """The whole 1 + 4 mission. Set MRPTREE_FULL_EQUALITY=1 to also compare it bit for bit with
+    the in-process run (about two more minutes)."""
+    t0 = time.perf_counter()
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path)
+    wall = time.perf_counter() - t0
+    assert s["processes"] == 5 and set(s["exit_codes"].values()) == {0}
+    assert s["mission_complete"], s
+    assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
+    assert s["agents_agree"]
+    assert s["collisions"]["inter_robot"] == 0
+    ends = [read_agent_log(tmp_path / f"robot{r}")["end"] for r in range(5)]
+    assert {e["reason"] for e in ends} == {"complete"}
+    print(f"\nfull launch of sar_1uav_4ugv: complete at {s['completion_time_s']} s mission time, "
+          f"{wall:.1f} s wall")
+    if os.environ.get("MRPTREE_FULL_EQUALITY") == "1":
+        ref = MissionRunner(sar, planners="per-robot").run()
+        assert_equal_to_reference(tmp_path, ref, sar)
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200, max_duration_s=8.0,
+               peer_timeout_s=0.3)
+    assert set(s["exit_codes"].values()) == {0}
+    assert s["collisions"]["inter_robot"] == 0
+    assert s["mission_complete"] or s["cycles"] == 80
+    # about 20 % of 5 * 80 publishes are lost, every receiver misses them
+    assert 30 <= s["messages_dropped"] <= 140
+    assert s["messages_dropped"] == sum(p["dropped"] for p in s["per_robot"].values())
+    for p in s["per_robot"].values():
+        assert {"dropped", "late", "rejected", "missing", "fingerprint_mismatches"} <= set(p)
+    # a lost publish is missed by the 4 other robots (predicted, or late when it was delayed)
+    missed = sum(p["missing"] for p in s["per_robot"].values())
+    assert missed >= 4 * s["messages_dropped"]
+    lat = s["recorder"]["mean_latency_ms"]
+    assert all(190 <= v < 400 for v in lat.values()), lat
+    assert not s["dead"]
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> None:
+    victim = Team(sar).ugv_ids[2]
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path, kill=[(victim, 30.0)], max_duration_s=34.0,
+               peer_timeout_s=0.5, dead_after_s=1.0)
+    (k,) = s["kills"]
+    assert k["robot"] == victim and k["at_tick"] == 300
+    assert s["exit_codes"][str(victim)] == -signal.SIGKILL
+    assert all(v == 0 for r, v in s["exit_codes"].items() if int(r) != victim)
+    (d,) = s["dead"]
+    assert d["robot"] == victim and d["agreed"]
+    assert set(d["declared_by"]) == {str(r) for r in range(5) if r != victim}
+    assert 300 < d["removed_at_tick"] <= 315
+    for r in range(5):
+        if r == victim:
+            continue
+        L = read_agent_log(tmp_path / f"robot{r}")
+        assert L["end"]["reason"] == "max_duration" and L["ticks"][-1]["tick"] == 339
+        assert any(f"peer {victim} declared dead at tick {d['removed_at_tick']}" in e["text"]
+                   for e in L["events"])
+        assert victim not in L["ticks"][-1]["ids"]
+    assert s["per_robot"][str(victim)]["killed"]
+    assert s["fingerprint_disagreement_ticks"] == 0 and s["agents_agree"]
+    log, _ = load_run(tmp_path / "run.npz")
+    t_v = Team(sar).team_index(victim)
+    assert not log["alive"][d["removed_at_tick"]:, t_v].any()
+    assert np.isnan(log["true_ugv"][-1, t_v - Team(sar).nA]).all()
+    assert s["collisions"]["inter_robot"] == 0
+    assert not any(pid_alive(p) for p in agent_pids(tmp_path, 5))
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_realtime_agents_tick_at_10_hz(tmp_path: Path) -> None:
+    sc = load_scenario("sar_1uav_4ugv")
+    two = sc.model_copy(update={"robots": sc.robots[:2], "name": "rt2"})
+    t0 = time.perf_counter()
+    s = launch(two, out_dir=tmp_path, lockstep=False, max_duration_s=3.0)
+    wall = time.perf_counter() - t0
+    assert s["mode"] == "realtime" and set(s["exit_codes"].values()) == {0}
+    assert s["cycles"] == 30
+    for r in range(2):
+        ticks = read_agent_log(tmp_path / f"robot{r}")["ticks"]
+        walls = np.array([t["wall"] for t in ticks])
+        assert len(ticks) == 30
+        # 10 Hz on the wall clock (the last tick ends about 2.9 s after the first)
+        assert 2.6 < walls[-1] - walls[0] < 3.6
+    assert wall < 30
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_agent_that_dies_unexpectedly_stops_everything(tmp_path: Path) -> None:
+    sc = load_scenario("sar_1uav_4ugv")
+    two = sc.model_copy(update={"robots": sc.robots[:3], "name": "die3"})
+    victim = 1
+    done = threading.Event()
+
+    def saboteur() -> None:
+        # SIGTERM robot 1's agent once it has logged a few ticks (as if it crashed)
+        while not done.is_set():
+            L = read_agent_log(tmp_path / f"robot{victim}")
+            if len(L["ticks"]) >= 5:
+                os.kill(int(L["header"]["pid"]), signal.SIGTERM)
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=saboteur, daemon=True)
+    th.start()
+    try:
+        with pytest.raises(LaunchError, match=r"agent robot 1 \(ugv0\) exited with code 130"):
+            launch(two, out_dir=tmp_path, max_duration_s=60.0)
+    finally:
+        done.set()
+        th.join(5)
+    assert not any(pid_alive(p) for p in agent_pids(tmp_path, 3))
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert "launch_error" in s
+
+
+@pytest.mark.network
+@needs_zenoh
+def test_ctrl_c_on_the_launcher_stops_every_process(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "mrptree.net.launch", "sar_1uav_4ugv", "--out", str(tmp_path),
+           "--max-duration", "120"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if all(len(read_agent_log(tmp_path / f"robot{r}")["ticks"]) >= 3 for r in range(5)):
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("the agents did not start")
+        pids = agent_pids(tmp_path, 5)
+        assert len(pids) == 5 and all(pid_alive(q) for q in pids)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:  # pragma: no cover
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err
+    assert b"interrupted" in err
+    assert not any(pid_alive(q) for q in pids)
+    # the logs stayed readable and the run was merged
+    assert (tmp_path / "summary.json").exists()
+
+
+# -- the command line (no network) -----------------------------------------------------------
+def cli() -> typer.Typer:
+    app = typer.Typer(add_completion=False)
+    app.command(name="agent")(agent_cmd)
+    app.command(name="launch")(launch_cmd)
+    return app
+
+
+def test_cli_bad_scenario_exits_2_with_message(tmp_path: Path) -> None:
+    r = CliRunner().invoke(cli(), ["launch", "no_such_scenario", "--out", str(tmp_path)])
+    assert r.exit_code == 2
+    assert "no_such_scenario" in r.output and "Traceback" not in r.output
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nseed = "one"\n')
+    r = CliRunner().invoke(cli(), ["agent", str(bad), "--robot", "0", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "bad.toml" in r.output
+
+
+def test_cli_bad_options_exit_2(tmp_path: Path) -> None:
+    app = cli()
+    r = CliRunner().invoke(app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path),
+                                 "--kill", "ugv9@30"])
+    assert r.exit_code == 2 and "ugv9" in r.output
+    r = CliRunner().invoke(app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path),
+                                 "--transport", "dds"])
+    assert r.exit_code == 2 and "zenoh" in r.output
+    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "9", "--out",
+                                 str(tmp_path)])
+    assert r.exit_code == 2 and "--robot 9" in r.output
+    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
+                                 str(tmp_path), "--loss", "1.5"])
+    assert r.exit_code == 2 and "--loss" in r.output
+    kf = tmp_path / "short.key"
+    kf.write_text("short")
+    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
+                                 str(tmp_path), "--key-file", str(kf)])
+    assert r.exit_code == 2 and "key" in r.output
+
+
+def test_parse_kill_and_ports() -> None:
+    sc = load_scenario("sar_1uav_4ugv")
+    assert parse_kill("3@30", sc) == (3, 30.0)
+    assert parse_kill("ugv2@12.5", sc) == (3, 12.5)
+    for bad in ("3", "x@1", "3@-1", "3@soon", "5@1"):
+        with pytest.raises(ValueError):
+            parse_kill(bad, sc)
+    ports = free_ports(4)
+    assert len(set(ports)) == 4
+    with pytest.raises(ValueError, match="ports"):
+        launch(sc, out_dir="/nonexistent/never", ports=[1, 2])
+    assert load_scenario_arg("sar_1uav_4ugv") == sc

@@ -1,0 +1,169 @@
+"""The MRPT planner: determinism across agents and processes, safety, correction, missions."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mrptree.agent import Agent
+from mrptree.runlog import comparable
+from mrptree.sim.run import MissionRunner
+from mrptree.team import Team
+
+
+def test_noise_free_prediction_is_exact(sar1_quiet):
+    """Without noise or wind the team does exactly what every robot predicted."""
+    res = MissionRunner(sar1_quiet, planners="shared", max_duration_s=45.0).run()
+    L = res.log
+    pu, tu = L["pred_uav"][:, :, :3], L["true_uav"][:, :, :3]
+    m = ~np.isnan(pu)
+    assert m.sum() > 300
+    assert np.array_equal(pu[m], tu[m])
+    pg, tg = L["pred_ugv"][:, :, :2], L["true_ugv"][:, :, :2]
+    mg = ~np.isnan(pg)
+    assert mg.sum() > 0 and np.array_equal(pg[mg], tg[mg])
+    assert res.summary["mean_prediction_error_m"] == 0.0
+
+
+def test_two_agents_given_the_same_messages_build_identical_trees(sar1):
+    team = Team(sar1)
+    a, b = Agent(team, 0), Agent(team, 3)
+    assert a.tree.content_bytes() == b.tree.content_bytes()
+    rng = np.random.default_rng(0)
+    x = team.initial_states()
+    for tick in range(40):
+        meas = [xi + 0.01 * rng.normal(size=xi.shape) for xi in x]
+        ks = [a.k, b.k]
+        ra = a.cycle(tick, meas, ks)
+        rb = b.cycle(tick, meas, ks)
+        assert a.tree.content_bytes() == b.tree.content_bytes()
+        assert a.committed_fp == b.committed_fp
+        np.testing.assert_array_equal(ra.refA, rb.refA)
+        np.testing.assert_array_equal(ra.refG, rb.refG)
+        pred = ra.prediction
+        x = [p if p is not None else xi for p, xi in zip(pred, x, strict=True)]
+
+
+def test_agents_with_different_budgets_agree_on_every_tree(sar1):
+    budgets = {0: 7, 1: 20, 2: 13, 3: 31, 4: 9}
+    r = MissionRunner(sar1, planners="per-robot", budgets=budgets, max_duration_s=12.0)
+    res = r.run()
+    assert res.summary["fingerprint_mismatches"] == 0
+    hist = [a.fp_history for a in r.agents]
+    assert len(hist[0]) == res.summary["cycles"]
+    for h in hist[1:]:
+        assert h == hist[0]
+    # the team expands at the pace of the slowest robot (k_team rule)
+    assert res.log["k_team"][-1] == sar1.planner.initial_samples + 7 * (res.summary["cycles"] - 1)
+
+
+def test_fingerprint_mismatch_is_detected(sar1):
+    bad_tick = 30
+
+    def tamper(tick, receiver, sender, state):
+        if tick == bad_tick and receiver == 2 and sender == 0:
+            state = state.copy()
+            state[:6] = [9.0, 23.0, 2.0, 6.0, 0.0, 0.0]  # racing at the central tower
+        return state
+
+    r = MissionRunner(sar1, planners="per-robot", max_duration_s=4.0, tamper=tamper, resync=False)
+    res = r.run()
+    assert res.summary["fingerprint_mismatches"] > 0
+    h0, h2 = r.agents[0].fp_history, r.agents[2].fp_history
+    assert all(h0[t] == h2[t] for t in range(bad_tick))
+    assert h0[bad_tick] != h2[bad_tick]
+
+
+def test_shared_planner_equals_per_robot(sar1):
+    a = MissionRunner(sar1, planners="shared", max_duration_s=20.0).run()
+    b = MissionRunner(sar1, planners="per-robot", max_duration_s=20.0).run()
+    for key in ("true_uav", "true_ugv", "ref_uav", "ref_ugv", "tree_nodes", "k_team"):
+        np.testing.assert_array_equal(a.log[key], b.log[key])
+    assert a.summary["tree_fingerprint"] == b.summary["tree_fingerprint"]
+    assert b.summary["agents_agree"] and b.summary["fingerprint_mismatches"] == 0
+    assert b.summary["messages"] == 5 * b.summary["cycles"]
+
+
+def test_same_seed_gives_identical_summary(sar1):
+    a = MissionRunner(sar1, planners="shared", max_duration_s=15.0).run().summary
+    b = MissionRunner(sar1, planners="shared", max_duration_s=15.0).run().summary
+    assert comparable(a) == comparable(b)
+    c = MissionRunner(sar1, planners="shared", seed=99, max_duration_s=15.0).run().summary
+    assert c["tree_fingerprint"] != a["tree_fingerprint"]
+
+
+def test_trees_identical_across_processes(sar1):
+    code = (
+        "import json\n"
+        "from mrptree.scenario import load_scenario\n"
+        "from mrptree.sim.run import MissionRunner\n"
+        "r = MissionRunner(load_scenario('sar_1uav_4ugv'), planners='shared', max_duration_s=6.0).run()\n"
+        "print(json.dumps([r.summary['tree_fingerprint'], [int(v) for v in r.agents[0].fp_history.values()]]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         timeout=300).stdout
+    fp, hist = json.loads(out)
+    r = MissionRunner(sar1, planners="shared", max_duration_s=6.0).run()
+    assert fp == r.summary["tree_fingerprint"]
+    assert hist == [int(v) for v in r.agents[0].fp_history.values()]
+
+
+def test_safety_action_when_an_obstacle_blocks_the_path(sar1_quiet):
+    """A wall appears across the UAV's way: the lazy check empties the path, the team
+    stops (safety action), and recovers once the wall is gone."""
+    box = np.array([[0.0, 13.0, 0.0, 30.0, 14.0, 5.0]])  # wall across the whole world
+
+    def appear(runner):
+        runner.set_extra_obstacles(box)
+
+    def vanish(runner):
+        runner.set_extra_obstacles(np.zeros((0, 6)))
+
+    r = MissionRunner(sar1_quiet, planners="shared", max_duration_s=60.0,
+                      events={35: appear, 80: vanish})
+    res = r.run()
+    safety = res.log["safety"]
+    assert safety[36:80].any() and not safety[:35].any()
+    tu = res.log["true_uav"][:, 0, :3]
+    assert tu[35:80, 1].max() < 13.0 - 0.3  # never entered the wall
+    assert res.summary["collisions"] == {"obstacle": 0, "inter_robot": 0}
+    assert res.summary["stages"][0]["reached_at_s"] is not None  # recovered and went on
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.1])
+def test_alpha_zero_and_positive_both_run(sar1, alpha):
+    res = MissionRunner(sar1, planners="shared", alpha=alpha, max_duration_s=40.0).run()
+    s = res.summary
+    assert s["alpha"] == alpha
+    assert s["stages"][0]["reached_at_s"] is not None
+    assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
+
+
+@pytest.mark.slow
+def test_bundled_mission_completes_without_collisions(sar1):
+    res = MissionRunner(sar1, planners="shared").run()
+    s = res.summary
+    assert s["mission_complete"]
+    assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
+    assert all(st["reached_at_s"] is not None for st in s["stages"])
+
+
+def test_mismatch_is_recovered_by_resync(sar1):
+    def tamper(tick, receiver, sender, state):
+        if tick == 30 and receiver == 2 and sender == 0:
+            state = state.copy()
+            state[:6] = [9.0, 23.0, 2.0, 6.0, 0.0, 0.0]
+        return state
+
+    r = MissionRunner(sar1, planners="per-robot", max_duration_s=6.0, tamper=tamper)
+    res = r.run()
+    assert res.summary["fingerprint_mismatches"] > 0
+    assert res.summary["resyncs"] >= 1
+    last = max(r.agents[0].fp_history)
+    # after the resync every agent holds the same tree again
+    assert len({a.fp_history[last] for a in r.agents}) == 1
+    assert res.summary["agents_agree"]
