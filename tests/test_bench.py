@@ -115,6 +115,7 @@ def test_run_bench_writes_json_and_table(monkeypatch, tmp_path):
     monkeypatch.setattr(bench, "RATIO_SIZES", (2, 4))
     monkeypatch.setitem(bench.PROFILES, "quick", dict(
         rollout_time_s=0.01, rollout_repeats=1, expansion_samples=2, expansion_warm=1,
+        ratio_samples=2,
         cycle_cycles=2, cycle_initial=2, cycle_budget=1, nn_queries=10, mission_s=0.2,
         mission_wall_limit_s=5.0, startup_repeats=1))
     monkeypatch.setattr(bench, "NN_SIZES", (100,))

@@ -144,9 +144,10 @@ def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
     assert set(s["exit_codes"].values()) == {0}
     assert s["collisions"]["inter_robot"] == 0
     assert s["mission_complete"] or s["cycles"] == 80
-    # about 20 % of 5 * 80 publishes are lost, every receiver misses them
+    # about 20 % of the 5 * 80 state messages are lost; every receiver misses them
     assert 30 <= s["messages_dropped"] <= 140
     assert s["messages_dropped"] == sum(p["dropped"] for p in s["per_robot"].values())
+    assert s["publishes_dropped"] >= s["messages_dropped"]  # heartbeats and byes too
     for p in s["per_robot"].values():
         assert {"dropped", "late", "rejected", "missing", "fingerprint_mismatches"} <= set(p)
     # a lost publish is missed by the 4 other robots (predicted, or late when it was delayed)

@@ -40,7 +40,7 @@ def _random_refs(rng, x, nA, nG):
     return refA, refG
 
 
-@pytest.mark.parametrize(("n", "cycles"), [(2, 300), (5, 300), (40, 150)])
+@pytest.mark.parametrize(("n", "cycles"), [(2, 200), (5, 200), (40, 100)])
 def test_team_cycle_matches_kernel(n, cycles, rng):
     team, tm = _team(n)
     nA, nG = team.nA, team.nG

@@ -33,6 +33,7 @@ from mrptree.planning.kernels import (
     ESCAPE_TOLERANCE_M,
     check_path,
     expand_segment,
+    formation_refs,
     refs_free,
     refs_free_mask,
     team_cycle,
@@ -139,9 +140,12 @@ class Agent:
         tmA = self.tm
         sc = self.team.scenario
 
+        bufA = np.empty((f.nA, 4))
+        bufG = np.empty((f.nG, 3))
+
         def free(c: np.ndarray) -> bool:
-            ra, rg = f.references(c, 0.0)
-            return bool(refs_free(ra, rg, tmA))
+            formation_refs(c, 0.0, f.SA, f.bA, f.yawA, f.SG, f.bG, bufA, bufG)
+            return bool(refs_free(bufA, bufG, tmA))
 
         self.sampler = Sampler(
             self.seed + 7919 * si, f.lo, f.hi, free, mode=sc.planner.sampler,
@@ -377,7 +381,10 @@ class Agent:
                 posG = np.empty((st.activeG.size, 2))
                 relaxed = np.zeros(st.active.size + 3, dtype=np.bool_)
                 floor = np.zeros(st.active.size + 3)
-                team_cycle(x_meas, ra, rg, st.activeA.size, st.activeG.size, self.tm, np.zeros(3),
+                x_from = x_meas
+                if self.team.scenario.planner.reset_from == "predicted":
+                    x_from = self._pack([p if p is not None else m for p, m in zip(pred, team_x, strict=True)])
+                team_cycle(x_from, ra, rg, st.activeA.size, st.activeG.size, self.tm, np.zeros(3),
                            False, posA, posG, relaxed, floor, xn)
                 after = list(team_x)
                 for t, xs in zip(st.active, self._split(xn), strict=True):

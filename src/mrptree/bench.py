@@ -66,9 +66,11 @@ TARGETS = {
 # settings of the full run and of --quick
 PROFILES: dict[str, dict[str, Any]] = {
     "full": dict(rollout_time_s=1.0, rollout_repeats=5, expansion_samples=21, expansion_warm=3,
+                 ratio_samples=41,
                  cycle_cycles=30, cycle_initial=100, cycle_budget=5, nn_queries=2000,
                  mission_s=300.0, mission_wall_limit_s=900.0, startup_repeats=5),
     "quick": dict(rollout_time_s=0.15, rollout_repeats=3, expansion_samples=9, expansion_warm=1,
+                  ratio_samples=15,
                   cycle_cycles=6, cycle_initial=10, cycle_budget=1, nn_queries=300,
                   mission_s=5.0, mission_wall_limit_s=120.0, startup_repeats=3),
 }
@@ -302,8 +304,11 @@ def bench_expansion_ratio(sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 
 
     One Agent per size (as in :func:`bench_expansion`); their timed ``expand(1)`` calls
     alternate, so a disturbance from other processes hits both sizes alike. Returns the
-    median ms per sample of each size and ``ratio`` = large / small (10 for a cost linear
-    in n between 100 and 1000), also per node added (``ratio_per_node``).
+    median ms per sample of each size and ``ratio`` = large / small of the medians (10 for
+    a cost linear in n between 100 and 1000), of the means (``ratio_mean``) and per node
+    added (``ratio_per_node``). The samples of the two sizes are different (the worlds
+    differ), so a segment's length and its safe-stop retries differ too: the per-node
+    ratio is the steadier measure of the scaling.
     """
     import numpy as np
 
@@ -324,6 +329,7 @@ def bench_expansion_ratio(sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 
             times[n].append(time.perf_counter() - t0)
             nodes[n] += a.tree.n - before
     med = {n: 1e3 * _median(t) for n, t in times.items()}
+    mean = {n: 1e3 * float(np.mean(t)) for n, t in times.items()}
     per_node = {n: 1e3 * float(np.sum(times[n])) / nodes[n] if nodes[n] else None for n in times}
     pn_s, pn_l = per_node[small], per_node[large]
     return {
@@ -331,7 +337,9 @@ def bench_expansion_ratio(sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 
         "samples": samples,
         "expand_ms_median": {str(n): v for n, v in med.items()},
         "ms_per_node": {str(n): v for n, v in per_node.items()},
+        "expand_ms_mean": {str(n): v for n, v in mean.items()},
         "ratio": med[large] / med[small],
+        "ratio_mean": mean[large] / mean[small],
         "ratio_per_node": pn_l / pn_s if pn_s and pn_l else None,
         "linear_ratio": large / small,
     }
@@ -752,7 +760,7 @@ def run_bench(quick: bool = False, sizes: Sequence[int] = SIZES, out: Path | Non
         res["expansion"] = [bench_expansion(n, samples=prof["expansion_samples"],
                                             warm=prof["expansion_warm"]) for n in exp_sizes]
         say("expansion ratio (interleaved)")
-        ratio = bench_expansion_ratio(RATIO_SIZES, samples=prof["expansion_samples"],
+        ratio = bench_expansion_ratio(RATIO_SIZES, samples=prof["ratio_samples"],
                                       warm=prof["expansion_warm"])
         res["expansion_ratio"] = ratio
         res["expansion_ratio_sizes"] = ratio["sizes"]
@@ -822,9 +830,11 @@ def format_table(results: dict[str, Any]):
     single.add_column("value", justify="right")
     if "expansion_ratio_1000_over_100" in results:
         lo, hi = results.get("expansion_ratio_sizes", RATIO_SIZES)
-        single.add_row(f"Alg. 1 time n={hi} / n={lo} (per node)",
+        er = results.get("expansion_ratio", {})
+        single.add_row(f"Alg. 1 time n={hi} / n={lo}: medians (means, per node)",
                        f"{results['expansion_ratio_1000_over_100']:.2f} "
-                       f"({_fmt(results.get('expansion_per_node_ratio_1000_over_100'), '.2f')})")
+                       f"({_fmt(er.get('ratio_mean'), '.2f')}, "
+                       f"{_fmt(results.get('expansion_per_node_ratio_1000_over_100'), '.2f')})")
     for row in results.get("nn", {}).get("rows", []):
         single.add_row(f"NN query, {row['n_nodes']:,} nodes: median us (bulk-built)",
                        f"{row['query_median_us']:.2f} ({row['bulk_query_median_us']:.2f})")

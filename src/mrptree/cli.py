@@ -147,6 +147,16 @@ def run(
     raise typer.Exit(0 if s["mission_complete"] else 1)
 
 
+def _register_optional_commands() -> None:
+    """Commands whose modules keep their heavy imports inside the functions."""
+    from mrptree.experiments.cli import experiment
+
+    app.command(help="Reproduce the paper's experiments (Figs. 4-7) with a report.")(experiment)
+
+
+_register_optional_commands()
+
+
 def main() -> None:
     try:
         app()

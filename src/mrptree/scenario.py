@@ -151,6 +151,9 @@ class Planner(_Strict):
     """Best path minimises cost-to-go + weight * (time along the path * formation speed)."""
     """Cost-to-go used to choose the best path (see mrptree.planning.heuristic)."""
     lazy_check_s: NonNegFloat = 1.0
+    reset_from: Literal["measured", "predicted"] = "measured"
+    """State a safety reset roots the new tree at: the broadcast measurements, or the
+    plan's prediction (always inside the margins; the correction h then closes the gap)."""
     """How far ahead the lazy check propagates the measured team along the path."""
 
 

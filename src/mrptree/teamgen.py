@@ -24,8 +24,9 @@ Worlds:
 * ``"open"``: a square workspace of side ``max(40 m, 3 x ring diameter)`` with four
   obstacles scaled with it, all off the base-site diagonal (two towers the UAVs must
   avoid, two low blocks they fly over);
-* ``"sar"``: the bundled 30 x 40 m search-and-rescue layout (obstacles, base at
-  (6, 6), site at (21, 33)) when the team fits; a larger team gets the same layout
+* ``"sar"``: the layout of the bundled ``sar_1uav_4ugv`` scenario (30 x 40 m, its
+  obstacles, base and site at the centres of its goals, read from the file) when the
+  team fits; a larger team gets the same layout
   scaled up in x and y by the smallest factor with which it fits (``scale`` in the
   description).
 
@@ -40,13 +41,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Literal
 
 import numpy as np
 
 from mrptree.models.car import CarParams
 from mrptree.models.quadrotor import QuadrotorParams
-from mrptree.scenario import Constraints, Scenario, parse_scenario
+from mrptree.scenario import Constraints, Scenario, load_scenario, parse_scenario
 from mrptree.world import World
 
 WorldKind = Literal["open", "sar"]
@@ -65,19 +67,8 @@ FIT_CLEARANCE_M = 0.5
 """Extra clearance, beyond body radius and obstacle margin, every formation slot needs."""
 MIN_SIDE_M = 40.0
 
-# the bundled sar layout (data/scenarios/sar_1uav_4ugv.toml)
-SAR_SIZE_M = (30.0, 40.0)
-SAR_BASE_M = (6.0, 6.0)
-SAR_SITE_M = (21.0, 33.0)
-SAR_OBSTACLES = (
-    ((0.0, 13.0, 0.0), (9.0, 16.0, 5.0)),
-    ((19.0, 12.0, 0.0), (30.0, 15.0, 2.0)),
-    ((12.0, 21.0, 0.0), (18.0, 25.0, 5.0)),
-    ((0.0, 27.0, 0.0), (7.0, 31.0, 3.0)),
-    ((24.0, 21.0, 0.0), (30.0, 24.0, 5.0)),
-    ((24.0, 3.0, 0.0), (28.0, 8.0, 5.0)),
-    ((27.0, 36.0, 0.0), (30.0, 40.0, 4.0)),
-)
+SAR_SCENARIO = "sar_1uav_4ugv"
+"""Bundled scenario whose layout ``world="sar"`` reuses (size, obstacles, base, site)."""
 # the open layout in fractions of the side (x0, y0, x1, y1) and heights (m)
 OPEN_OBSTACLES = (
     ((0.55, 0.05, 0.70, 0.25), WORKSPACE_HEIGHT_M),
@@ -208,13 +199,33 @@ def _open_world(side: float) -> tuple[World, list[dict[str, Any]]]:
     return World(size_m=(side, side, WORKSPACE_HEIGHT_M), obstacles=arr), obs
 
 
+Box = tuple[tuple[float, ...], tuple[float, ...]]
+Point2 = tuple[float, float]
+
+
+@lru_cache(maxsize=1)
+def sar_layout() -> tuple[Point2, tuple[Box, ...], Point2, Point2]:
+    """(size xy, obstacles, base, site) of the bundled search-and-rescue scenario.
+
+    The base is the centre of its last (rescue) goal, the site that of its first
+    (search) goal; read from the bundled file, so the generator follows its edits.
+    """
+    sc = load_scenario(SAR_SCENARIO)
+    size = (float(sc.workspace.size_m[0]), float(sc.workspace.size_m[1]))
+    obs = tuple((tuple(o.min_m), tuple(o.max_m)) for o in sc.workspace.obstacles)
+    site = tuple(sc.mission.stages[0].goal.center_m)
+    base = tuple(sc.mission.stages[-1].goal.center_m)
+    return size, obs, (float(base[0]), float(base[1])), (float(site[0]), float(site[1]))
+
+
 def _sar_world(scale: float) -> tuple[World, list[dict[str, Any]]]:
+    size_xy, layout, _, _ = sar_layout()
     obs = []
-    for lo, hi in SAR_OBSTACLES:
+    for lo, hi in layout:
         obs.append({"min_m": [lo[0] * scale, lo[1] * scale, lo[2]],
                     "max_m": [hi[0] * scale, hi[1] * scale, hi[2]]})
-    arr = np.array([[*o["min_m"], *o["max_m"]] for o in obs])
-    size = (SAR_SIZE_M[0] * scale, SAR_SIZE_M[1] * scale, WORKSPACE_HEIGHT_M)
+    arr = np.array([[*o["min_m"], *o["max_m"]] for o in obs]).reshape(-1, 6)
+    size = (size_xy[0] * scale, size_xy[1] * scale, WORKSPACE_HEIGHT_M)
     return World(size_m=size, obstacles=arr), obs
 
 
@@ -310,18 +321,20 @@ def team_scenario(
         scale = side / MIN_SIDE_M
     else:
         scale = 1.0
+        size_xy, _, base_xy, site_xy = sar_layout()
         for _ in range(200):
             w, obstacles = _sar_world(scale)
-            base = np.array(SAR_BASE_M) * scale
-            site = np.array(SAR_SITE_M) * scale
-            if min(base.min(), (np.array(SAR_SIZE_M) * scale - site).min()) >= edge and _fits(
+            base = np.array(base_xy) * scale
+            site = np.array(site_xy) * scale
+            sz = np.array(size_xy) * scale
+            if min(base.min(), site.min(), (sz - base).min(), (sz - site).min()) >= edge and _fits(
                 w, base, site, uav_rings, ugv_rings, need_uav, need_ugv
             ):
                 break
             scale *= 1.05
         else:  # pragma: no cover
             raise AssertionError("could not fit the team in the sar world")
-        size = (SAR_SIZE_M[0] * scale, SAR_SIZE_M[1] * scale, WORKSPACE_HEIGHT_M)
+        size = (size_xy[0] * scale, size_xy[1] * scale, WORKSPACE_HEIGHT_M)
 
     yaw_ugv = math.atan2(base[1] - site[1], base[0] - site[0])
     groups: list[dict[str, Any]] = []

@@ -8,8 +8,7 @@ the body frame, ``e_x`` (along the heading) and ``e_y`` (to the left), the law i
   the car drives forward to a point ahead, backs up to a point behind, and brakes with
   up to the full force to a point where it is;
 * steering: the pure-pursuit curvature ``kappa = 2 e_y / max(d^2, L^2)`` gives the
-  desired yaw rate ``r_d = max(v, 0) kappa`` (the car backs up straight: steering while
-  reversing is the unstable direction of a car and amplifies noise), inverted
+  desired yaw rate ``r_d = v kappa`` (also right when backing up, v < 0), inverted
   through the steady state of Eq. 16, ``sin delta = c_r r_d |r_d| / (b T)``, plus rate
   feedback ``k_r (r_d - r)``; the sign flips with T because Eq. 16 turns the car with
   ``T sin delta``.
@@ -38,7 +37,7 @@ class CarControllerParams:
     velocity_gain_1_s: float = 4.0
     """k_v: speed feedback; with the force limit it sets the braking."""
     max_speed_m_s: float = 1.2
-    max_reverse_speed_m_s: float = 0.4
+    max_reverse_speed_m_s: float = 0.5
     lookahead_min_m: float = 1.0
     """L: pure-pursuit distance floor (limits the curvature near the point)."""
     rate_gain: float = 0.5
@@ -66,9 +65,7 @@ def car_control(x, ref, P, C, out):  # pragma: no cover - compiled
     T = c * vd * abs(vd) + m * C[1] * (vd - x[2])
     T = min(max(T, -P[6]), P[6])
     d2 = max(dx * dx + dy * dy, C[4] * C[4])
-    # backing up with front-wheel steering is the unstable direction of a car (a small
-    # heading error grows): the law backs up straight and steers only when going forward
-    rd = max(x[2], 0.0) * 2.0 * ey / d2
+    rd = x[2] * 2.0 * ey / d2
     if abs(T) > 1e-9:
         sd = cr * rd * abs(rd) / (b * abs(T))
         sd = min(max(sd, -1.0), 1.0)

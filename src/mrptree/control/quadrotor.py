@@ -103,9 +103,10 @@ def lqr_gain(params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: fl
 
 
 @njit(cache=True)
-def quad_control(x, ref, K, C, out):  # pragma: no cover - compiled
+def quad_control(x, ref, K, C, out, e):  # pragma: no cover - compiled
     """Control law for one quadrotor. ``C`` packs [hover_speed, max_pos_err, max_alt_err,
-    max_vel_err, max_tilt]; ``K`` is (4, 12). Writes u (4,) into ``out``."""
+    max_vel_err, max_tilt]; ``K`` is (4, 12). Writes u (4,) into ``out``; ``e`` is a (12,)
+    scratch array."""
     psi = x[8]
     c = math.cos(psi)
     s = math.sin(psi)
@@ -122,7 +123,6 @@ def quad_control(x, ref, K, C, out):  # pragma: no cover - compiled
     ez = min(max(ez, -C[2]), C[2])
     vx = c * x[3] + s * x[4]
     vy = -s * x[3] + c * x[4]
-    e = np.empty(12)
     e[0] = ex
     e[1] = ey
     e[2] = ez
@@ -155,8 +155,9 @@ def quad_control(x, ref, K, C, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _quad_control_batch(x, ref, K, C, out):  # pragma: no cover - compiled
+    e = np.empty(12)
     for i in range(x.shape[0]):
-        quad_control(x[i], ref[i], K[i], C[i], out[i])
+        quad_control(x[i], ref[i], K[i], C[i], out[i], e)
 
 
 @dataclass(frozen=True)

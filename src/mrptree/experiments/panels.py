@@ -122,7 +122,9 @@ def select_panels(
             c = _as(tr2, "team returns to the goal (tree reaches it)", last)
         elif s_end is not None:
             c = _as(
-                _nearest(snaps, 0.5 * (s_end + t_last), stage=1), "team returns to the goal", last
+                _nearest(snaps, 0.5 * (s_end + t_last), stage=1),
+                "rescue under way (the tree never reached the goal)",
+                last,
             )
         else:
             c = _as(None, "rescue never began", last)

@@ -1194,11 +1194,16 @@ def run_all(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
         nm = s.numbers
         if s.name in FIGURES:
             c = nm["complete"]
+            pp = FIGURES[s.name]["paper"]
+
+            def ref(key: str, pp: dict[str, float] | None = pp) -> str:
+                return f"paper: {pp[key]} s" if pp else "paper: not reported"
+
             lines.append(
                 f"- missions complete: {c['count']}/{nm['trials_done']}; mission time "
-                f"{fmt(c['mean'])} s (paper Fig. 4: 110.8 s); search stage complete at "
-                f"{fmt(nm['stage1']['mean'])} s (paper: 16.5 s); tree reaches the base at "
-                f"{fmt(nm['tree2']['mean'])} s (paper: 87.0 s)"
+                f"{fmt(c['mean'])} s ({ref('complete_s')}); search stage complete at "
+                f"{fmt(nm['stage1']['mean'])} s ({ref('first_goal_s')}); tree reaches the base "
+                f"at {fmt(nm['tree2']['mean'])} s ({ref('second_goal_s')})"
             )
         elif s.name == "timing":
             for st, f in nm["fits"].items():

@@ -113,12 +113,13 @@ def car_rhs(x, u, w, P, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def car_rk4(x, u, w, P, dt, out):  # pragma: no cover - compiled
-    k1 = np.empty(5)
-    k2 = np.empty(5)
-    k3 = np.empty(5)
-    k4 = np.empty(5)
-    tmp = np.empty(5)
+def car_rk4(x, u, w, P, dt, out, ws):  # pragma: no cover - compiled
+    """One RK4 step for one car; ``ws`` is a (5, 5) scratch array."""
+    k1 = ws[0]
+    k2 = ws[1]
+    k3 = ws[2]
+    k4 = ws[3]
+    tmp = ws[4]
     car_rhs(x, u, w, P, k1)
     for i in range(5):
         tmp[i] = x[i] + 0.5 * dt * k1[i]
@@ -135,8 +136,9 @@ def car_rk4(x, u, w, P, dt, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _car_step_batch(x, u, w, P, dt, out):  # pragma: no cover - compiled
+    ws = np.empty((5, 5))
     for i in range(x.shape[0]):
-        car_rk4(x[i], u[i], w[i], P[i], dt, out[i])
+        car_rk4(x[i], u[i], w[i], P[i], dt, out[i], ws)
 
 
 @njit(cache=True)

@@ -182,13 +182,16 @@ def quad_rhs(x, u, wind, P, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def quad_rk4(x, u, wind, P, dt, out):  # pragma: no cover - compiled
-    """One RK4 step of length ``dt`` for one quadrotor (input held); result in ``out``."""
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    tmp = np.empty(12)
+def quad_rk4(x, u, wind, P, dt, out, ws):  # pragma: no cover - compiled
+    """One RK4 step of length ``dt`` for one quadrotor (input held); result in ``out``.
+
+    ``ws`` is a (5, 12) scratch array, allocated once by the caller (hot loops).
+    """
+    k1 = ws[0]
+    k2 = ws[1]
+    k3 = ws[2]
+    k4 = ws[3]
+    tmp = ws[4]
     quad_rhs(x, u, wind, P, k1)
     for i in range(12):
         tmp[i] = x[i] + 0.5 * dt * k1[i]
@@ -205,8 +208,9 @@ def quad_rk4(x, u, wind, P, dt, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _quad_step_batch(x, u, w, P, dt, out):  # pragma: no cover - compiled
+    ws = np.empty((5, 12))
     for i in range(x.shape[0]):
-        quad_rk4(x[i], u[i], w[i], P[i], dt, out[i])
+        quad_rk4(x[i], u[i], w[i], P[i], dt, out[i], ws)
 
 
 @njit(cache=True)

@@ -26,14 +26,23 @@ Modes
 -----
 *Lockstep* (default): after publishing, wait for every live peer's message of this tick up to
 ``peer_timeout_s``; a peer whose message has not come by then is predicted (``None``, the tree's
-x_hat). Wall time per tick is whatever the slowest robot (or the timeout) needs.
+x_hat). Two refinements keep a slow robot from being mistaken for a lost message: a peer whose
+previous message came only recently is waited for until ``behind_factor * peer_timeout_s`` after
+it, and a peer whose liveness heartbeat (every ``alive_period_s``, from a background thread,
+carrying the tick it is busy with) says it is still busy with the previous tick is waited for as
+long as it says so, up to ``max_wait_s``. Wall time per tick is whatever the slowest robot (or the
+timeout) needs. With a perfect network the run is therefore the in-process one, however loaded the
+machine.
 
 *Realtime*: ticks at 10 Hz (``cycle_s``) on the wall clock from an epoch agreed in the handshake
 (the latest "ready" time announced in the peers' heartbeats plus ``start_delay_s``). After
 publishing, messages of this tick are taken until ``realtime_grace_s`` after the tick's start, no
-longer; later ones are counted as late and dropped. With ``realtime_budget="time"`` (default) the
+longer; later ones are counted as late and dropped (robots on several machines need synchronized
+clocks, e.g. NTP or PTP). With ``realtime_budget="time"`` (default) the
 expansion budget is wall time: the agent expands in chunks of ``realtime_chunk`` samples until
-``realtime_expand_frac`` of the cycle has passed (at least one chunk); every robot's tree is cut
+``realtime_expand_frac`` of the cycle has passed (at least one chunk, at most
+``realtime_max_samples``, default 4 x the scenario's budget, so that robots sharing one computer
+do not starve each other); every robot's tree is cut
 to the team's agreed k_team by :meth:`Agent.cycle` from the k of the messages (determinism rule 2),
 so robots that expanded different amounts still agree. ``realtime_budget="samples"`` keeps the
 scenario's fixed sample budget. A cycle that overruns is not skipped (the tree is rooted at the
@@ -89,9 +98,9 @@ little-endian byte strings. ``type`` is one of
   ``fp`` (committed fingerprint after the cycle), ``stage``, ``safety``, ``arrived``,
   ``tree_nodes``, ``ids`` (team order, original ids), ``pred`` (``{robot id: x_hat}``),
   ``received`` / ``missing`` (peer ids), ``cycle_ms``, ``complete``, ``events`` and the
-  cumulative counters ``rejected`` (by reason), ``late``, ``dropped`` (outgoing copies lost by
-  the fault injection), ``published``, ``fp_mismatches``, ``resyncs``, ``safety_count``,
-  ``overruns``;
+  cumulative counters ``rejected`` (by reason), ``late``, ``dropped`` (own publishes lost by the
+  fault injection, any kind), ``state_dropped`` (own state messages lost), ``published``,
+  ``fp_mismatches``, ``resyncs``, ``safety_count``, ``overruns``;
 * ``event``: ``tick`` and ``text`` (peer declared dead, peer ended, ...), written at once;
 * ``end``: reason, last tick, completion, stage/tree-reached ticks, final fingerprint and k,
   counters, transport statistics.
@@ -318,6 +327,8 @@ class _Peers:
         self.finished: dict[int, int] = {}  # bye tick
         self.last_heard: dict[int, int] = {}
         self.arrival: dict[int, float] = {}  # monotonic time the last_heard message came
+        self.alive_tick: dict[int, int] = {}  # tick of the peer's latest liveness heartbeat
+        self.alive_at: dict[int, float] = {}
         self.pending: dict[int, dict[int, TeamMessage]] = {}
         self.last_state: dict[int, np.ndarray] = {}
         self.ready: dict[int, float] = {}
@@ -361,7 +372,10 @@ def run_agent(
     realtime_grace_s: float = 0.03,
     realtime_expand_frac: float = 0.6,
     realtime_chunk: int = 5,
+    realtime_max_samples: int | None = None,
     behind_factor: float = 1.5,
+    alive_period_s: float = 0.1,
+    max_wait_s: float | None = None,
     exit_with_parent: bool = False,
     linger_s: float | None = None,
     stop: threading.Event | None = None,
@@ -390,7 +404,11 @@ def run_agent(
         previous tick arrived at time ``a`` is waited for until at least
         ``a + behind_factor * peer_timeout_s``: it is behind (it waited for someone itself), and a
         robot whose own message was lost would otherwise run ahead of the team and miss all of
-        the next tick's messages.
+        the next tick's messages. A peer whose liveness heartbeat (sent every ``alive_period_s``
+        by a background thread, carrying the tick it is busy with) says it is still busy with
+        the previous tick is waited for as long as it keeps saying so, up to ``max_wait_s``
+        (default ``max(60 s, 10 * peer_timeout_s)``): a long cycle or a first-call compilation
+        is not a lost message. ``alive_period_s = 0`` turns the heartbeats off.
     dead_after_s : float
         Mission time (ticks * cycle_s) of silence after which a peer is removed.
     max_duration_s : float, optional
@@ -428,6 +446,7 @@ def run_agent(
     cycle_s = sc.timing.cycle_s
     max_ticks = round((max_duration_s or sc.timing.max_duration_s) / cycle_s)
     D = max(1, math.ceil(dead_after_s / cycle_s - 1e-9))
+    max_wait = max(60.0, 10 * peer_timeout_s) if max_wait_s is None else float(max_wait_s)
     team_id = sc.name[:32]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -442,8 +461,8 @@ def run_agent(
         old_term = signal.signal(signal.SIGTERM, _on_term)
 
     R = _Run(tick=-1, complete=False, reason="interrupted", exit_code=EXIT_INTERRUPTED,
-             published=0, message_bytes=0, state_published=0, state_bytes=0, fp_mismatches=0,
-             overruns=0, events=[])
+             published=0, message_bytes=0, state_published=0, state_bytes=0, state_dropped=0,
+             fp_mismatches=0, overruns=0, events=[], published_tick=-1, last_state=None)
     peers = _Peers([i for i in range(n0) if i != robot_id])
     guard = MessageGuard(team_id, key, team0.state_sizes, robot_id)
     agent: Agent | None = None
@@ -469,8 +488,12 @@ def run_agent(
             return None
         if m.kind == "heartbeat":
             peers.heartbeats += 1
-            peers.ready.setdefault(rid, float(m.send_time))
-            peers.initial_fp.setdefault(rid, int(m.fingerprint))
+            if m.tick < 0:  # start-up heartbeat: ready time and initial tree
+                peers.ready.setdefault(rid, float(m.send_time))
+                peers.initial_fp.setdefault(rid, int(m.fingerprint))
+            if m.tick >= peers.alive_tick.get(rid, -2):
+                peers.alive_tick[rid] = m.tick
+                peers.alive_at[rid] = time.monotonic()
             return rid
         if m.kind == "bye":
             if rid not in peers.finished:
@@ -506,23 +529,48 @@ def run_agent(
 
     from mrptree.net.messages import TeamMessage, encode
 
+    pub_lock = threading.Lock()
+
     def publish(kind: str, tick: int, state: np.ndarray, send_time: float | None = None) -> None:
         assert agent is not None
         msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=agent.k, state=state,
                           fingerprint=agent.committed_fp,
                           send_time=time.time() if send_time is None else send_time, kind=kind)
         data = encode(msg, key)
-        transport.publish(data)
-        R.published += 1
-        R.message_bytes += len(data)
-        if kind == "state":
-            R.state_published += 1
-            R.state_bytes += len(data)
+        with pub_lock:
+            stats = getattr(transport, "stats", None)
+            lost0 = stats.get("dropped", 0) if isinstance(stats, dict) else 0
+            transport.publish(data)
+            R.published += 1
+            R.message_bytes += len(data)
+            if kind == "state":
+                R.published_tick = tick
+                R.last_state = state
+                R.state_published += 1
+                R.state_bytes += len(data)
+                if isinstance(stats, dict) and stats.get("dropped", 0) > lost0:
+                    R.state_dropped += 1
+
+    alive_stop = threading.Event()
+
+    def alive_loop() -> None:
+        # "I am alive and busy with tick R.published_tick": lets lockstep peers tell a robot that
+        # is slow (a long cycle, a first-call compilation) from one that is gone
+        while not alive_stop.wait(alive_period_s):
+            try:
+                publish("heartbeat", R.published_tick, R.last_state)
+            except Exception:  # transport closed underneath: stop quietly
+                return
+
+    alive_thread = threading.Thread(target=alive_loop, name=f"mrptree-alive-{robot_id}",
+                                    daemon=True)
 
     last_tick_rec: dict[str, Any] | None = None
     try:
         agent = Agent(team0, own_t0, alpha=alpha)
         if realtime and realtime_budget == "time":
+            if realtime_max_samples is None:
+                realtime_max_samples = 4 * agent.budget
             agent.budget = 0  # expanded by wall time after each cycle
         noise = sc.noise.resolved()
         sim = WorldSim(team0, noise, sc.seed)
@@ -592,6 +640,9 @@ def run_agent(
             raise _Stop("config_mismatch")
         if is_lead:
             snap(0, "initial configuration")
+        R.last_state = meas0
+        if alive_period_s > 0:
+            alive_thread.start()
 
         epoch_mono = 0.0
         if realtime:
@@ -622,6 +673,7 @@ def run_agent(
             publish("state", tick, own_meas)
             # -- gather the peers' messages of this tick --
             deadline = (time.monotonic() + peer_timeout_s) if lockstep else (t_start + grace)
+            cap = time.monotonic() + max_wait
             while True:
                 drain(tick)
                 end = peers.end_tick()
@@ -634,11 +686,15 @@ def run_agent(
                 now = time.monotonic()
                 until = deadline
                 if lockstep:
-                    # a peer whose previous message came only recently is behind, not gone:
-                    # it sends this tick's message within its own wait after that one
                     for p in need:
+                        # a peer whose previous message came only recently is behind, not gone:
+                        # it sends this tick's message within its own wait after that one
                         if peers.last_heard.get(p) == tick - 1:
                             until = max(until, peers.arrival[p] + behind_factor * peer_timeout_s)
+                        # a peer that says it is still busy with the previous tick is waited
+                        # for while it keeps saying so (up to max_wait_s)
+                        if peers.alive_tick.get(p, -2) == tick - 1:
+                            until = max(until, min(peers.alive_at[p] + peer_timeout_s, cap))
                 if now >= until:
                     break
                 check_stop()
@@ -686,9 +742,11 @@ def run_agent(
             res = agent.cycle(tick, team_meas, ks)
             if realtime and realtime_budget == "time":
                 t_exp = t_start + realtime_expand_frac * cycle_s
-                agent.expand(realtime_chunk)
-                while time.monotonic() < t_exp and not agent.arrived:
+                done = 0
+                while not agent.arrived and done < max(realtime_max_samples, realtime_chunk) and (
+                        done == 0 or time.monotonic() < t_exp):
                     agent.expand(realtime_chunk)
+                    done += realtime_chunk
             cyc_ms = 1e3 * (time.perf_counter() - c0)
             nA = agent.team.nA
             me = agent.robot
@@ -722,7 +780,8 @@ def run_agent(
                 "dropped": int(getattr(transport, "stats", {}).get("dropped", 0)),
                 "published": R.published, "message_bytes": R.message_bytes,
                 "state_published": R.state_published, "state_bytes": R.state_bytes,
-                "fp_mismatches": R.fp_mismatches, "resyncs": int(agent.resyncs),
+                "state_dropped": R.state_dropped, "fp_mismatches": R.fp_mismatches,
+                "resyncs": int(agent.resyncs),
                 "safety_count": int(agent.safety_count), "overruns": R.overruns,
             }
             R.events = []
@@ -756,6 +815,9 @@ def run_agent(
                 signal.signal(signal.SIGTERM, old_term)
             except Exception:  # pragma: no cover
                 pass
+        alive_stop.set()
+        if alive_thread.is_alive():
+            alive_thread.join(timeout=2.0)
         normal = R.reason in ("complete", "max_duration", "peer_end")
         try:
             if normal and agent is not None and R.reason != "peer_end":
@@ -814,6 +876,7 @@ def run_agent(
             "heartbeats": peers.heartbeats, "overflow_future": peers.overflow,
             "published": R.published, "message_bytes": R.message_bytes,
             "state_published": R.state_published, "state_bytes": R.state_bytes,
+            "state_dropped": R.state_dropped,
             "fp_mismatches": R.fp_mismatches, "overruns": R.overruns,
             "dead": {str(k): v for k, v in peers.removed.items()},
             "finished_peers": {str(k): v for k, v in peers.finished.items()},

@@ -163,6 +163,7 @@ def launch(
     dead_after_s: float = 1.0,
     handshake_timeout_s: float = 60.0,
     alpha: float | None = None,
+    realtime_budget: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     python: str = sys.executable,
     extra_args: Sequence[str] = (),
@@ -197,6 +198,10 @@ def launch(
         Lockstep wait for a peer's message (default ``2 s + delay``).
     dead_after_s : float
         Silence (mission time) after which survivors remove a peer.
+    realtime_budget : "time", "samples" or None
+        Realtime agents' expansion budget (see :mod:`mrptree.net.agent_proc`); None: "time" when
+        every agent can have a CPU core of its own, else "samples" (the scenario's fixed budget),
+        since agents that share cores and expand by time would take each other's time.
     progress : callable(tick, max_ticks), optional
         Called about every 50 ms with the highest tick the recorder has seen.
     extra_args : sequence of str
@@ -242,6 +247,9 @@ def launch(
         timeout_s = handshake_timeout_s + 60.0 + max_ticks * min(per_tick, 1.0 + delay_s) + \
             (dead_after_s / cycle_s + 2) * peer_timeout_s * len(kills)
     team_key = _resolve_key(key)
+    rt_budget = realtime_budget or ("time" if n <= (os.cpu_count() or 1) else "samples")
+    if rt_budget not in ("time", "samples"):
+        raise ValueError(f"realtime_budget must be 'time' or 'samples', got {rt_budget!r}")
     if ports is not None:
         ports = [int(p) for p in ports]
         if len(ports) != n or len(set(ports)) != n:
@@ -308,6 +316,8 @@ def launch(
                 cmd += ["--no-key"]
             if alpha is not None:
                 cmd += ["--alpha", repr(float(alpha))]
+            if not lockstep:
+                cmd += ["--realtime-budget", rt_budget]
             cmd += list(extra_args)
             logs[rid] = open(rdir / "agent.log", "wb")
             procs[rid] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=logs[rid],
@@ -391,7 +401,8 @@ def launch(
 
     extra = {
         "transport": transport, "mode": "lockstep" if lockstep else "realtime",
-        "processes": len(procs), "loss": loss, "delay_ms": delay_ms,
+        "processes": len(procs), "loss": loss,
+        "realtime_budget": None if lockstep else rt_budget, "delay_ms": delay_ms,
         "peer_timeout_s": peer_timeout_s, "dead_after_s": dead_after_s,
         "authenticated": team_key is not None, "endpoints": eps,
         "kills": [killed.get(rid, {"robot": rid, "name": sc.robots[rid].name, "at_s": sec,
@@ -600,7 +611,7 @@ def merge_logs(
 
     rejected: Counter = Counter()
     per_robot: dict[str, Any] = {}
-    late = dropped = mism = msgs = mbytes = 0
+    late = dropped = dropped_all = mism = msgs = mbytes = 0
     resyncs = 0
     for rid in range(n):
         e = L[rid]["end"]
@@ -609,9 +620,10 @@ def merge_logs(
         rej = dict(src.get("rejected", {}))
         rejected.update(rej)
         missing = sum(len(r["missing"]) for r in L[rid]["ticks"])
-        dr = int((lr or {}).get("dropped", 0))
+        dr_all = int((lr or {}).get("dropped", 0))
         if e is not None:
-            dr = int(e.get("transport", {}).get("dropped", dr))
+            dr_all = int(e.get("transport", {}).get("dropped", dr_all))
+        dr = int(src.get("state_dropped", 0))
         own = int((e or {}).get("inner_transport", {}).get("own", 0)) or \
             int((e or {}).get("transport", {}).get("own", 0))
         pr = {
@@ -619,7 +631,8 @@ def merge_logs(
             "ticks": len(L[rid]["ticks"]), "last_tick": None if lr is None else int(lr["tick"]),
             "ended": None if e is None else e.get("reason"), "killed": rid in killed,
             "published": int(src.get("state_published", 0)),
-            "dropped": dr, "rejected": rej, "rejected_total": int(sum(rej.values())),
+            "dropped": dr, "publishes_dropped": dr_all, "rejected": rej,
+            "rejected_total": int(sum(rej.values())),
             "own_key_dropped": own, "late": int(src.get("late", 0)), "missing": missing,
             "fingerprint_mismatches": int(src.get("fp_mismatches", 0)),
             "resyncs": int(src.get("resyncs", 0)),
@@ -629,6 +642,7 @@ def merge_logs(
         per_robot[str(rid)] = pr
         late += pr["late"]
         dropped += dr
+        dropped_all += dr_all
         mism += pr["fingerprint_mismatches"]
         msgs += pr["published"]
         mbytes += int(src.get("state_bytes", 0))
@@ -677,6 +691,7 @@ def merge_logs(
         "messages": int(msgs),
         "message_bytes": int(mbytes),
         "messages_dropped": int(dropped),
+        "publishes_dropped": int(dropped_all),
         "messages_late": int(late),
         "messages_rejected": dict(rejected),
         "fingerprint_mismatches": int(mism),

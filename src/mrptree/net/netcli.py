@@ -148,6 +148,7 @@ def launch(
     base_port: Annotated[int | None, typer.Option(
         help="robot i listens on BASE_PORT + i (default: free ports)")] = None,
     key: Annotated[bool, typer.Option("--key/--no-key", help="HMAC with a random team key")] = True,
+    plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
 ) -> None:
     """Run the mission with one OS process per robot over Zenoh; merge their logs."""
     if transport != "zenoh":
@@ -176,6 +177,8 @@ def launch(
     except KeyboardInterrupt:
         _err("interrupted; every agent process was stopped")
         raise typer.Exit(130) from None
+    if plots:
+        _plots(sc, out, s)
     stages = ", ".join(f"{st['name']} {st['reached_at_s']} s" for st in s["stages"])
     dead = "; ".join(f"robot {d['robot']} ({d['name']}) declared dead at "
                      f"{d['removed_at_s']} s" for d in s["dead"])
@@ -189,6 +192,22 @@ def launch(
         + (f"; {dead}" if dead else "") + f"; wall {s['wall_time_s']} s -> {out}"
     )
     raise typer.Exit(0 if s["mission_complete"] else 1)
+
+
+def _plots(sc, out: Path, s: dict) -> None:
+    try:
+        from mrptree.runlog import load_run
+        from mrptree.viz.plots import top_view, view_3d
+
+        log, snaps = load_run(out / "run.npz")
+        title = (f"{sc.name} (launch, {s['processes']} processes): seed {s['seed']}, "
+                 f"{'complete' if s['mission_complete'] else 'incomplete'} at "
+                 f"{s['completion_time_s'] or s['cycles'] * sc.timing.cycle_s:.1f} s")
+        if snaps:
+            top_view(sc, log, snaps[-1], out / "top_view.png", title)
+        view_3d(sc, log, out / "view_3d.png", title)
+    except Exception as e:  # figures are a convenience; the run itself succeeded
+        typer.echo(f"warning: could not draw the figures: {e}", err=True)
 
 
 def _single(cmd) -> typer.Typer:

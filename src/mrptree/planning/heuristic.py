@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
+from numba import njit
 
 from mrptree.formation import Formation
 from mrptree.planning.kernels import refs_free
@@ -79,18 +80,34 @@ class GeodesicHeuristic(EuclideanHeuristic):
         self.dist = dist.reshape(nx, ny)
 
     def __call__(self, C: np.ndarray) -> np.ndarray:
-        C = np.atleast_2d(C)
-        eu = super().__call__(C)
-        gx = np.clip(np.rint((C[:, 0] - self.origin[0]) / self.res).astype(np.int64), 0, self.shape[0] - 1)
-        gy = np.clip(np.rint((C[:, 1] - self.origin[1]) / self.res).astype(np.int64), 0, self.shape[1] - 1)
-        best = np.full(C.shape[0], np.inf)
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                ix = np.clip(gx + di, 0, self.shape[0] - 1)
-                iy = np.clip(gy + dj, 0, self.shape[1] - 1)
-                cx = self.origin[0] + self.res * ix
-                cy = self.origin[1] + self.res * iy
-                v = self.dist[ix, iy] + np.hypot(C[:, 0] - cx, C[:, 1] - cy)
-                best = np.minimum(best, v)
-        out = np.where(np.isfinite(best), best, UNREACHABLE_COST + eu)
-        return np.where(eu == 0.0, 0.0, out)
+        C = np.ascontiguousarray(np.atleast_2d(C), dtype=np.float64)
+        out = np.empty(C.shape[0])
+        _geodesic_cost(C, self.dist, self.origin[0], self.origin[1], self.res, self.goal_c[0],
+                       self.goal_c[1], self.goal_r, UNREACHABLE_COST, out)
+        return out
+
+
+@njit(cache=True)
+def _geodesic_cost(C, dist, ox, oy, res, gx, gy, gr, unreachable, out):  # pragma: no cover
+    """Cost-to-go of centres C: best of the 3 x 3 cells around each (field + offset)."""
+    nx, ny = dist.shape
+    for m in range(C.shape[0]):
+        x = C[m, 0]
+        y = C[m, 1]
+        eu = max(np.sqrt((x - gx) ** 2 + (y - gy) ** 2) - gr, 0.0)
+        if eu == 0.0:
+            out[m] = 0.0
+            continue
+        ix0 = min(max(int(np.rint((x - ox) / res)), 0), nx - 1)
+        iy0 = min(max(int(np.rint((y - oy) / res)), 0), ny - 1)
+        best = np.inf
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                ix = min(max(ix0 + di, 0), nx - 1)
+                iy = min(max(iy0 + dj, 0), ny - 1)
+                cx = ox + res * ix
+                cy = oy + res * iy
+                v = dist[ix, iy] + np.sqrt((x - cx) ** 2 + (y - cy) ** 2)
+                if v < best:
+                    best = v
+        out[m] = best if best < np.inf else unreachable + eu

@@ -205,14 +205,17 @@ def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed, floo
     gi = np.empty(5)
     go = np.empty(5)
     cur = np.empty(nA + nG + 3)
+    wsA = np.empty((5, 12))
+    wsG = np.empty((5, 5))
+    ev = np.empty(12)
     base = 12 * nA
     for _s in range(nsub):
         for i in range(nA):
             o = 12 * i
             for m in range(12):
                 xi[m] = out[o + m]
-            quad_control(xi, refA[i], KA[i], CA[i], ua)
-            quad_rk4(xi, ua, wind, PA[i], dt, xo)
+            quad_control(xi, refA[i], KA[i], CA[i], ua, ev)
+            quad_rk4(xi, ua, wind, PA[i], dt, xo, wsA)
             for m in range(12):
                 out[o + m] = xo[m]
         for i in range(nG):
@@ -220,7 +223,7 @@ def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed, floo
             for m in range(5):
                 gi[m] = out[o + m]
             car_control(gi, refG[i], PG[i], CG[i], ug)
-            car_rk4(gi, ug, wg, PG[i], dt, go)
+            car_rk4(gi, ug, wg, PG[i], dt, go, wsG)
             for m in range(5):
                 out[o + m] = go[m]
         if check and not team_feasible(out, nA, nG, tm, posA, posG, relaxed, floor, cur):

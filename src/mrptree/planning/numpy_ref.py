@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 
+
 # -- transcendental helpers ---------------------------------------------------------------
 def _atan2(y: np.ndarray, x: np.ndarray, exact: bool) -> np.ndarray:
     if not exact:

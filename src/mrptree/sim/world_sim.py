@@ -38,16 +38,19 @@ BLOCK = 250
 def _substep(xA, mA, refA, PA, KA, CA, wind, xG, mG, refG, PG, CG, dt):  # pragma: no cover
     u = np.empty(4)
     o = np.empty(12)
+    e = np.empty(12)
+    wsA = np.empty((5, 12))
     for i in range(xA.shape[0]):
-        quad_control(mA[i], refA[i], KA[i], CA[i], u)
-        quad_rk4(xA[i], u, wind, PA[i], dt, o)
+        quad_control(mA[i], refA[i], KA[i], CA[i], u, e)
+        quad_rk4(xA[i], u, wind, PA[i], dt, o, wsA)
         xA[i] = o
     ug = np.empty(2)
     og = np.empty(5)
     wg = np.zeros(2)
+    wsG = np.empty((5, 5))
     for i in range(xG.shape[0]):
         car_control(mG[i], refG[i], PG[i], CG[i], ug)
-        car_rk4(xG[i], ug, wg, PG[i], dt, og)
+        car_rk4(xG[i], ug, wg, PG[i], dt, og, wsG)
         xG[i] = og
 
 
