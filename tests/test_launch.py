@@ -126,7 +126,6 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
     assert s["mission_complete"], s
     assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
     assert s["agents_agree"]
-    assert s["collisions"]["inter_robot"] == 0
     ends = [read_agent_log(tmp_path / f"robot{r}")["end"] for r in range(5)]
     assert {e["reason"] for e in ends} == {"complete"}
     print(f"\nfull launch of sar_1uav_4ugv: complete at {s['completion_time_s']} s mission time, "

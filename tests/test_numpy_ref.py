@@ -48,13 +48,13 @@ def test_team_cycle_matches_kernel(n, cycles, rng):
     xk, xe, xf = x.copy(), x.copy(), x.copy()
     out = np.empty_like(x)
     posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
-    relaxed, floor = np.zeros(nA + nG + 3, dtype=np.bool_), np.zeros(nA + nG + 3)
+    floor = np.zeros(nA + nG + 3)
     wind = np.array([5.0, -1.0, 0.0])
     worst = 0.0
     for c in range(cycles):
         if c % 15 == 0:  # new references: saturated errors, turns, reversing UGVs
             refA, refG = _random_refs(rng, xk, nA, nG)
-        team_cycle(xk, refA, refG, nA, nG, tm, wind, False, posA, posG, relaxed, floor, out)
+        team_cycle(xk, refA, refG, nA, nG, tm, wind, False, posA, posG, floor, out)
         xk = out.copy()
         xe = nr.team_cycle_np(xe, refA, refG, nA, nG, tm, wind, exact=True)
         xf = nr.team_cycle_np(xf, refA, refG, nA, nG, tm, wind, exact=False)
@@ -77,10 +77,10 @@ def test_rollout_matches_repeated_cycles(rng):
     xk = x.copy()
     out = np.empty_like(x)
     posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
-    relaxed, floor = np.zeros(nA + nG + 3, dtype=np.bool_), np.zeros(nA + nG + 3)
+    floor = np.zeros(nA + nG + 3)
     for j in range(L):
-        team_cycle(xk, refsA[j], refsG[j], nA, nG, tm, np.zeros(3), False, posA, posG, relaxed,
-                   floor, out)
+        team_cycle(xk, refsA[j], refsG[j], nA, nG, tm, np.zeros(3), False, posA, posG, floor,
+                   out)
         xk = out.copy()
         _assert_same(states[j], xk)
 

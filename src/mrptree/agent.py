@@ -30,16 +30,16 @@ import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.kernels import (
-    ESCAPE_TOLERANCE_M,
     check_path,
     expand_segment,
     formation_refs,
     refs_free,
     refs_free_mask,
+    start_floors,
     team_cycle,
 )
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
-from mrptree.planning.tree import ROOT_J, Tree
+from mrptree.planning.tree import Tree
 from mrptree.sampling import Sampler
 from mrptree.team import Team
 
@@ -110,6 +110,7 @@ class Agent:
         self.fp_history: dict[int, int] = {}
         self._safety_refs: tuple[np.ndarray, np.ndarray] | None = None
         self._resync_at: int | None = None
+        self._corr_cache: tuple | None = None
         self.resyncs = 0
         self.extra_obstacles = np.zeros((0, 6))
         self.ids: list[int] = list(team.order)
@@ -133,10 +134,13 @@ class Agent:
         f = st.formation
         self.tm = self._kernel_tuple(st)
         nx = 12 * st.activeA.size + 5 * st.activeG.size
-        self.tree = Tree(f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes)
+        self.nf = 2 * st.active.size + 3
+        self.tree = Tree(f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes,
+                         nf=self.nf)
         self._bufC = np.empty((self.horizon_nodes, f.dim))
         self._bufH = np.empty(self.horizon_nodes)
         self._bufX = np.empty((self.horizon_nodes, nx))
+        self._bufF = np.empty((self.horizon_nodes, self.nf))
         tmA = self.tm
         sc = self.team.scenario
 
@@ -269,7 +273,10 @@ class Agent:
         pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
         c = self._free_centre(st.formation.centre_of(pa, pg))
         h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
-        self.tree.set_root(c, h, x, tick, self.k, float(self.cost_to_go(c)[0]))
+        ra, rg = st.formation.references(c, h)
+        fl = np.empty(self.nf)
+        start_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, fl)
+        self.tree.set_root(c, h, x, tick, self.k, float(self.cost_to_go(c)[0]), f=fl)
 
     # -- Alg. 1 ---------------------------------------------------------------------------
     def expand(self, n_samples: int) -> None:
@@ -284,16 +291,14 @@ class Agent:
             s = self.sampler(self.k)
             near = tree.nearest(s)
             m = expand_segment(
-                tree.C[near], float(tree.H[near]), tree.X[near], s, st.goal_c, st.goal_r_tree,
-                f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes, f.gain, f.speed,
-                EPS_SAMPLE_M,
-                ESCAPE_TOLERANCE_M if (int(tree.key[near]) & ROOT_J) == ROOT_J else 0.0,
-                self._bufC, self._bufH, self._bufX,
+                tree.C[near], float(tree.H[near]), tree.X[near], tree.F[near], s, st.goal_c,
+                st.goal_r_tree, f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes,
+                f.gain, f.speed, EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX, self._bufF,
             )
             if m:
                 C = self._bufC[:m]
                 slots = tree.add_nodes(near, C, self._bufH[:m], self._bufX[:m], self.k, 0,
-                                       self.cost_to_go(C))
+                                       self.cost_to_go(C), F=self._bufF[:m])
                 if self.stage_index not in self.tree_reached and tree.hgoal[slots[-1]] == 0.0:
                     self.tree_reached[self.stage_index] = self.tick
 
@@ -305,6 +310,7 @@ class Agent:
         """One iteration of Alg. 2 at ``tick`` (team-order measured states, None = missing)."""
         t0 = time.perf_counter()
         self.tick = tick
+        self._corr_cache = None
         events: list[str] = []
         k_team = min([self.k, *k_others])
         tree = self.tree
@@ -379,13 +385,12 @@ class Agent:
                 xn = np.empty_like(x_meas)
                 posA = np.empty((st.activeA.size, 3))
                 posG = np.empty((st.activeG.size, 2))
-                relaxed = np.zeros(st.active.size + 3, dtype=np.bool_)
                 floor = np.zeros(st.active.size + 3)
                 x_from = x_meas
                 if self.team.scenario.planner.reset_from == "predicted":
                     x_from = self._pack([p if p is not None else m for p, m in zip(pred, team_x, strict=True)])
                 team_cycle(x_from, ra, rg, st.activeA.size, st.activeG.size, self.tm, np.zeros(3),
-                           False, posA, posG, relaxed, floor, xn)
+                           False, posA, posG, floor, xn)
                 after = list(team_x)
                 for t, xs in zip(st.active, self._split(xn), strict=True):
                     after[t] = xs
@@ -423,22 +428,31 @@ class Agent:
         return out
 
     def _correction(self, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        """h of Eq. 21: alpha * P(x_hat - x) for the UAVs and UGVs in the tree."""
         st = self.stage
         a = self.alpha
-
-        def corr(t: int) -> np.ndarray:
-            e = Team.project(pred[t]) - Team.project(team_x[t])
-            e[-1] = math.atan2(math.sin(e[-1]), math.cos(e[-1]))
-            return a * e
-
-        ca = np.array([corr(t) for t in st.activeA]).reshape(-1, 4)
-        cg = np.array([corr(t) for t in st.activeG]).reshape(-1, 3)
-        return ca, cg
+        if st.activeA.size:
+            XA = np.array([team_x[t] for t in st.activeA])
+            PA = np.array([pred[t] for t in st.activeA])
+            ca = Team.project(PA) - Team.project(XA)
+        else:
+            ca = np.zeros((0, 4))
+        if st.activeG.size:
+            XG = np.array([team_x[t] for t in st.activeG])
+            PG = np.array([pred[t] for t in st.activeG])
+            cg = Team.project(PG) - Team.project(XG)
+        else:
+            cg = np.zeros((0, 3))
+        for c in (ca, cg):
+            c[:, -1] = np.arctan2(np.sin(c[:, -1]), np.cos(c[:, -1]))
+        return a * ca, a * cg
 
     def _corrected_refs(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
         ra, rg = self.node_refs(slot)
         if self.alpha == 0.0:
             return ra, rg
+        if self._corr_cache is not None and self._corr_cache[0] == (self.tick, slot):
+            return self._corr_cache[1], self._corr_cache[2]
         ca, cg = self._correction(team_x, pred)
         ra2 = ra + ca
         rg2 = rg + cg
@@ -448,6 +462,7 @@ class Agent:
         refs_free_mask(ra2, rg2, self.tm, mA, mG)
         ra2[~mA] = ra[~mA]
         rg2[~mG] = rg[~mG]
+        self._corr_cache = ((self.tick, slot), ra2, rg2)
         return ra2, rg2
 
     def _checked_path(self, x_meas: np.ndarray, team_x, pred) -> list[int]:

@@ -187,14 +187,13 @@ def bench_rollout(n: int, *, time_s: float = 0.5, repeats: int = 3, check_cycles
     floor = np.full(nA + nG + 3, -np.inf)
 
     def kernel(check: bool, cycles: int) -> tuple[float, bool]:
-        relaxed = np.zeros(nA + nG + 3, dtype=np.bool_)
         x = x0.copy()
         out = np.empty_like(x)
         ok = True
         t0 = time.perf_counter()
         for _ in range(cycles):
-            ok &= bool(team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed,
-                                  floor, out))
+            ok &= bool(team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG,
+                                  floor.copy(), out))
             x, out = out, x
         return time.perf_counter() - t0, ok
 
@@ -229,11 +228,10 @@ def bench_rollout(n: int, *, time_s: float = 0.5, repeats: int = 3, check_cycles
     x = x0.copy()
     xr = x0.copy()
     out = np.empty_like(x)
-    relaxed = np.zeros(nA + nG + 3, dtype=np.bool_)
     identical = True
     max_diff = 0.0
     for _ in range(check_cycles):
-        team_cycle(x, refA, refG, nA, nG, tm, wind, False, posA, posG, relaxed, floor, out)
+        team_cycle(x, refA, refG, nA, nG, tm, wind, False, posA, posG, floor, out)
         x, out = out, x
         xr = numpy_ref.team_cycle_np(xr, refA, refG, nA, nG, tm, wind, exact=True)
         identical &= bool(np.array_equal(x, xr))

@@ -154,6 +154,17 @@ def _register_optional_commands() -> None:
     app.command(help="Reproduce the paper's experiments (Figs. 4-7) with a report.")(experiment)
 
 
+@app.command()
+def bench(
+    quick: Annotated[bool, typer.Option(help="small sizes and short runs (about 2 minutes)")] = False,
+    out: Annotated[Path | None, typer.Option(help="write the results as JSON here")] = None,
+) -> None:
+    """Benchmark the compiled kernels, the planner and start-up (see the README)."""
+    from mrptree.bench import main as bench_main
+
+    bench_main(quick=quick, out=out)
+
+
 _register_optional_commands()
 
 

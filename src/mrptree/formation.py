@@ -77,11 +77,18 @@ class Formation:
         return ra, rg
 
     def centre_of(self, pa: np.ndarray, pg: np.ndarray) -> np.ndarray:
-        """Least-squares centre that best places the robots at positions pa (nA,3), pg (nG,2)."""
-        rows = [self.SA.reshape(-1, self.dim), self.SG.reshape(-1, self.dim)]
-        rhs = [(np.asarray(pa) - self.bA).reshape(-1), (np.asarray(pg) - self.bG).reshape(-1)]
-        M = np.concatenate(rows)
-        y = np.concatenate(rhs)
+        """Least-squares centre that best places the robots at positions pa (nA,3), pg (nG,2).
+
+        With UGVs in the formation only they are fitted: the cars are slow and
+        non-holonomic, the UAVs fly to their slots above them quickly (fitting both would
+        pull the cars' slots towards wherever the UAVs happen to be).
+        """
+        if self.nG:
+            M = self.SG.reshape(-1, self.dim)
+            y = (np.asarray(pg) - self.bG).reshape(-1)
+        else:
+            M = self.SA.reshape(-1, self.dim)
+            y = (np.asarray(pa) - self.bA).reshape(-1)
         c, *_ = np.linalg.lstsq(M, y, rcond=None)
         return np.clip(c, self.lo, self.hi)
 

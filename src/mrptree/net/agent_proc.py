@@ -531,13 +531,16 @@ def run_agent(
 
     pub_lock = threading.Lock()
 
-    def publish(kind: str, tick: int, state: np.ndarray, send_time: float | None = None) -> None:
+    def publish(kind: str, tick: int | None, state: np.ndarray | None) -> None:
+        """Publish one message; ``tick``/``state`` None: the last published state's (liveness)."""
         assert agent is not None
-        msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=agent.k, state=state,
-                          fingerprint=agent.committed_fp,
-                          send_time=time.time() if send_time is None else send_time, kind=kind)
-        data = encode(msg, key)
-        with pub_lock:
+        with pub_lock:  # also orders liveness heartbeats after the state they refer to
+            if tick is None:
+                tick, state = R.published_tick, R.last_state
+            msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=agent.k,
+                              state=state, fingerprint=agent.committed_fp, send_time=time.time(),
+                              kind=kind)
+            data = encode(msg, key)
             stats = getattr(transport, "stats", None)
             lost0 = stats.get("dropped", 0) if isinstance(stats, dict) else 0
             transport.publish(data)
@@ -558,7 +561,7 @@ def run_agent(
         # is slow (a long cycle, a first-call compilation) from one that is gone
         while not alive_stop.wait(alive_period_s):
             try:
-                publish("heartbeat", R.published_tick, R.last_state)
+                publish("heartbeat", None, None)
             except Exception:  # transport closed underneath: stop quietly
                 return
 

@@ -29,7 +29,12 @@ last tick. ``run.npz`` has two more arrays, ``fingerprint`` (T, n) uint64 (commi
 of each robot's tree after the tick, team order, 0 where absent) and ``alive`` (T, n) bool. The
 summary adds ``per_robot`` (dropped, rejected, late, missing messages, fingerprint mismatches,
 exit code), ``dead`` (who was declared dead by whom at which tick), ``kills``,
-``fingerprint_disagreement_ticks`` and ``recorder``.
+``fingerprint_disagreement_ticks`` (ticks at which the live robots' committed fingerprints were not
+all equal) and ``recorder``. ``messages_dropped`` counts the state messages lost by the fault
+injection (one per lost publish, which every receiver misses; ``MissionRunner`` counts lost copies
+per receiver), ``publishes_dropped`` every lost publish (heartbeats and byes too);
+``messages_late`` counts state messages that arrived after their tick; ``messages_rejected`` the
+guards' rejections by reason.
 
 Files in ``out_dir``: ``scenario.json``, ``summary.json``, ``run.npz``, and per robot
 ``robot<i>/log.msgpack`` (its log), ``robot<i>/agent.log`` (its stdout/stderr) and, for the first

@@ -111,81 +111,97 @@ def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
 
 
 HARD_CLEARANCE_M = 0.2
-"""Absolute floor: no plan ever brings a body closer than this to an obstacle."""
-
-ESCAPE_TOLERANCE_M = 0.02
-"""How much worse a start below its hard floor may get while it escapes."""
+"""Absolute floor: no plan brings a body closer than this to an obstacle (unless it is
+already closer, when it may only move away)."""
 
 HARD_PAIR_FRACTION = 0.8
-"""Absolute floor: no plan ever brings a constrained pair closer than this * rho."""
+"""Absolute floor: no plan brings a constrained pair closer than this * rho."""
 
-RELAX_FRACTION = 0.5
-"""An obstacle constraint whose slack at a segment's start is below this fraction of
-the margin is relaxed (down to the hard floor) until it is back above it (hysteresis)."""
+RATCHET_TOLERANCE_M = 0.05
+"""How far a relaxed constraint may slip back from the best slack it reached."""
+
 
 @njit(cache=True)
-def slack_floor(nA, nG, tm, start, tol, floor):  # pragma: no cover - compiled
-    """Lowest slack allowed for a constraint relaxed at a segment's start: the hard floors.
+def _first_floor(cur, hard, tol):  # pragma: no cover - compiled
+    if cur >= 0.0:
+        return 0.0  # met: an ordinary constraint (resets never erode a satisfied margin)
+    f = cur - tol
+    if cur >= hard:
+        f = max(f, hard)
+    return f
 
-    Obstacles: the body keeps ``HARD_CLEARANCE_M``; pairs: ``HARD_PAIR_FRACTION * rho``.
-    A start already below its hard floor may not get worse than it is, give or take
-    ``tol``: ``ESCAPE_TOLERANCE_M`` for a segment from a measured state (a reset root
-    blown or measured too close, the lazy check), 0 inside the tree, so that the
-    tolerance cannot compound along a chain of nodes.
+
+@njit(cache=True)
+def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compiled
+    """Constraint floors for a plan that starts from a *measured* state.
+
+    Layout of ``out``: the ``nA + nG + 3`` state slacks of :func:`team_slack`, then the
+    ``nA + nG`` reference slacks of :func:`ref_slack`. A constraint met at the start has
+    floor 0 (the ordinary constraint). One that is violated (a root measured inside a
+    margin because of noise, wind or braking) is *relaxed*: its floor sits
+    ``RATCHET_TOLERANCE_M`` below its slack, never below the hard floor unless it is
+    already there. See :func:`ratchet_ok` for how floors evolve along a plan.
     """
+    nS = nA + nG + 3
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    cur = np.empty(nS)
+    team_slack(x0, nA, nG, tm, posA, posG, cur)
     margin = tm[10][7]
-    for i in range(nA + nG):
-        floor[i] = min(-margin + HARD_CLEARANCE_M, start[i] - tol)
     pm = tm[10][8]
+    tol = RATCHET_TOLERANCE_M
+    for i in range(nA + nG):
+        out[i] = _first_floor(cur[i], -margin + HARD_CLEARANCE_M, tol)
     for q in range(3):
         rho = tm[10][q] - pm
-        i = nA + nG + q
-        floor[i] = min(-pm - (1.0 - HARD_PAIR_FRACTION) * rho, start[i] - tol)
+        out[nA + nG + q] = _first_floor(cur[nA + nG + q], -pm - (1.0 - HARD_PAIR_FRACTION) * rho, tol)
+    rcur = np.empty(nA + nG)
+    ref_slack(refA, refG, tm, rcur)
+    for i in range(nA + nG):
+        # references are virtual targets: their hard floor is the body radius
+        out[nS + i] = _first_floor(rcur[i], -margin, tol)
 
 
 @njit(cache=True)
-def soft_ok(cur, relaxed, floor, clear):  # pragma: no cover - compiled
-    """Every slack >= 0, except relaxed ones, which must stay above their floor.
+def ratchet_ok(cur, floor):  # pragma: no cover - compiled
+    """Feasible when every slack is at least its floor; then floors ratchet up.
 
-    The planning margins are a band around every obstacle (and rho + pair margin around
-    every robot). A plan that starts well clear may never enter a band. A plan that
-    starts inside or near one (a reset root measured there, because of noise, wind or
-    braking) has that constraint *relaxed*: it may move within the band down to the hard
-    floor, and the relaxation ends for good once the slack is back above ``clear[i]``.
-    Hard floors bound what repeated resets could erode.
+    ``floor[i] <- min(0, max(floor[i], cur[i] - RATCHET_TOLERANCE_M))``: a relaxed
+    constraint may improve freely and slip back at most the tolerance from its best, and
+    once it is met with the tolerance to spare it is an ordinary constraint again. A plan
+    that starts clear of every margin therefore never enters one, and floors only rise
+    along a chain of nodes, so no chain can erode a margin.
     """
     for i in range(cur.shape[0]):
-        if cur[i] < 0.0:
-            if not relaxed[i] or cur[i] < floor[i]:
-                return False
+        if cur[i] < floor[i]:
+            return False
     for i in range(cur.shape[0]):
-        if cur[i] >= clear[i]:
-            relaxed[i] = False
+        f = cur[i] - RATCHET_TOLERANCE_M
+        if f > floor[i]:
+            floor[i] = min(f, 0.0)
     return True
 
 
 @njit(cache=True)
-def team_feasible(x, nA, nG, tm, posA, posG, relaxed, floor, cur):  # pragma: no cover
-    """Feasibility of a team state (Alg. 1 line 8 and Eq. 4).
+def team_feasible(x, nA, nG, tm, posA, posG, floor, cur):  # pragma: no cover
+    """Feasibility of a team state (Alg. 1 line 8 and Eq. 4) against ratcheting floors.
 
     Every robot at least its planning radius (body + margin) from every obstacle and
-    wall, and every constrained pair at least rho (+ pair margin) apart, with the
-    start-of-segment relaxation of :func:`soft_ok`. ``floor`` holds the floors in its
-    first half and the clearing thresholds in its second half.
+    wall, and every constrained pair at least rho + pair margin apart (floor 0), or, for
+    constraints relaxed at a measured start, above their floor (:func:`ratchet_ok`).
     """
     team_slack(x, nA, nG, tm, posA, posG, cur)
-    m = cur.shape[0]
-    return soft_ok(cur, relaxed, floor[:m], floor[m:])
+    return ratchet_ok(cur, floor)
 
 
 @njit(cache=True)
-def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed, floor, out):  # pragma: no cover
+def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, floor, out):  # pragma: no cover
     """Propagate the team state ``x`` over one planner cycle with references held.
 
     Each of ``substeps`` inner steps: u = K(r, x) for every robot, RK4 with wind ``wind``
     on UAVs (zeros when planning), then the feasibility test when ``check``.
     Returns False at the first infeasible step (``out`` then holds that state).
-    ``relaxed``/``floor`` carry the start-of-segment relaxation of :func:`soft_ok`.
+    ``floor`` (the state part of the floors, updated in place) is checked each step.
     """
     PA = tm[0]
     KA = tm[1]
@@ -226,7 +242,7 @@ def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, relaxed, floo
             car_rk4(gi, ug, wg, PG[i], dt, go, wsG)
             for m in range(5):
                 out[o + m] = go[m]
-        if check and not team_feasible(out, nA, nG, tm, posA, posG, relaxed, floor, cur):
+        if check and not team_feasible(out, nA, nG, tm, posA, posG, floor, cur):
             return False
     return True
 
@@ -276,43 +292,16 @@ def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
         out[nA + i] = clearance2(refG[i, 0], refG[i, 1], tm[8], tm[9]) - tm[6][i]
 
 
-@njit(cache=True)
-def _start_relaxation(x0, nA, nG, tm, posA, posG, tol):  # pragma: no cover - compiled
-    m = nA + nG + 3
-    cur = np.empty(m)
-    team_slack(x0, nA, nG, tm, posA, posG, cur)
-    floor = np.empty(2 * m)
-    slack_floor(nA, nG, tm, cur, tol, floor)
-    relaxed = np.empty(m, dtype=np.bool_)
-    for i in range(nA + nG):
-        floor[m + i] = RELAX_FRACTION * tm[10][7]
-        relaxed[i] = cur[i] < floor[m + i]
-    for i in range(nA + nG, m):
-        floor[m + i] = 0.0
-        relaxed[i] = cur[i] < 0.0
-    return relaxed, floor
-
-
-@njit(cache=True)
-def _start_ref_relaxation(refA, refG, tm):  # pragma: no cover - compiled
-    n = refA.shape[0] + refG.shape[0]
-    cur = np.empty(n)
-    ref_slack(refA, refG, tm, cur)
-    # references are virtual targets: a relaxed one may come down to the body radius
-    floor = np.full(n, -tm[10][7])
-    clear = np.full(n, RELAX_FRACTION * tm[10][7])
-    return cur < clear, np.concatenate((floor, clear))
-
-
 STOP_CYCLES = 15
 """Cycles of the stopping manoeuvre that every segment's last node must survive."""
 
 
 @njit(cache=True)
-def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
+def safe_stop(x0, floor0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
     """True when the safety action from team state ``x0`` (UAVs hover, UGVs brake where
-    they are) stays feasible for ``n_cycles`` cycles: a leaf of the tree is never an
-    inevitable-collision state, so the safety action at a leaf is always safe."""
+    they are) stays feasible for ``n_cycles`` cycles against the node's floors
+    ``floor0`` (state part): a leaf of the tree is never an inevitable-collision state,
+    so the safety action at a leaf is always safe."""
     refA = np.empty((nA, 4))
     refG = np.empty((nG, 3))
     for i in range(nA):
@@ -329,12 +318,12 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
         refG[i, 2] = x0[o + 3]
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, 0.0)
+    floor = floor0.copy()
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     wind = np.zeros(3)
     for _ in range(n_cycles):
-        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, relaxed, floor, xn):
+        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, floor, xn):
             return False
         for m in range(x.shape[0]):
             x[m] = xn[m]
@@ -343,14 +332,15 @@ def safe_stop(x0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def expand_segment(
-    c0, h0, x0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps, tol,
-    out_c, out_h, out_x,
+    c0, h0, x0, f0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
+    out_c, out_h, out_x, out_f,
 ):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
 
     The centre follows ``c' = gain (s - c)`` with speed limit ``vmax``, discretised at the
     cycle; every cycle the team is propagated in closed loop (w = 0) and, if feasible and
-    the references are in W_free, a node (centre, heading, team state) is written.
+    the references are in W_free (against the parent's floors ``f0``, see
+    :func:`ratchet_ok`), a node (centre, heading, team state, floors) is written.
     Stops at the first infeasible step, when the centre reaches the sample (``eps``), or
     when it enters the goal disc (``goal_c``, ``goal_r`` on the first two coordinates).
     The segment is then trimmed back to its last node from which the safety action is
@@ -358,6 +348,7 @@ def expand_segment(
     """
     nA = SA.shape[0]
     nG = SG.shape[0]
+    nS = nA + nG + 3
     D = c0.shape[0]
     cycle = tm[10][6]
     c = c0.copy()
@@ -369,9 +360,9 @@ def expand_segment(
     posG = np.empty((nG, 2))
     wind = np.zeros(3)
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, tol)
-    formation_refs(c0, h0, SA, bA, yawA, SG, bG, refA, refG)
-    rrelaxed, rfloor = _start_ref_relaxation(refA, refG, tm)
+    floor = f0.copy()
+    sfloor = floor[:nS]
+    rfloor = floor[nS:]
     rcur = np.empty(nA + nG)
     count = 0
     for j in range(n_max):
@@ -394,9 +385,9 @@ def expand_segment(
             c[d] += (s[d] - c[d]) / dist * step
         formation_refs(c, h, SA, bA, yawA, SG, bG, refA, refG)
         ref_slack(refA, refG, tm, rcur)
-        if not soft_ok(rcur, rrelaxed, rfloor[: rcur.shape[0]], rfloor[rcur.shape[0] :]):
+        if not ratchet_ok(rcur, rfloor):
             break
-        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, relaxed, floor, xn):
+        if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, sfloor, xn):
             break
         for d in range(D):
             out_c[count, d] = c[d]
@@ -404,6 +395,8 @@ def expand_segment(
         for m in range(x.shape[0]):
             out_x[count, m] = xn[m]
             x[m] = xn[m]
+        for m in range(floor.shape[0]):
+            out_f[count, m] = floor[m]
         count += 1
         gd = (c[0] - goal_c[0]) ** 2 + (c[1] - goal_c[1]) ** 2
         if gd <= goal_r * goal_r:
@@ -411,7 +404,7 @@ def expand_segment(
     # trim the segment back to a node from which the safety action is feasible
     tries = 0
     while count > 0 and tries < 4:
-        if safe_stop(out_x[count - 1], nA, nG, tm, STOP_CYCLES):
+        if safe_stop(out_x[count - 1], out_f[count - 1, :nS], nA, nG, tm, STOP_CYCLES):
             return count
         count = max(count - 1 - 2 * tries, 0)
         tries += 1
@@ -425,22 +418,25 @@ def check_path(
     """Lazy check: propagate the measured team along given references (n_steps cycles).
 
     Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
-    ``ref0A``/``ref0G`` are the root's references (start of the soft margin rule).
+    Floors start from the measured state and the root's references
+    (:func:`start_floors`).
     """
+    nS = nA + nG + 3
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))
     wind = np.zeros(3)
     x = x0.copy()
     xn = np.empty(x0.shape[0])
-    relaxed, floor = _start_relaxation(x0, nA, nG, tm, posA, posG, ESCAPE_TOLERANCE_M)
-    rrelaxed, rfloor = _start_ref_relaxation(ref0A, ref0G, tm)
+    floor = np.empty(nS + nA + nG)
+    start_floors(x0, ref0A, ref0G, nA, nG, tm, floor)
+    sfloor = floor[:nS]
+    rfloor = floor[nS:]
     rcur = np.empty(nA + nG)
     for j in range(n_steps):
         ref_slack(refsA[j], refsG[j], tm, rcur)
-        if not soft_ok(rcur, rrelaxed, rfloor[: rcur.shape[0]], rfloor[rcur.shape[0] :]):
+        if not ratchet_ok(rcur, rfloor):
             return j
-        if not team_cycle(x, refsA[j], refsG[j], nA, nG, tm, wind, True, posA, posG, relaxed,
-                          floor, xn):
+        if not team_cycle(x, refsA[j], refsG[j], nA, nG, tm, wind, True, posA, posG, sfloor, xn):
             return j
         for m in range(x.shape[0]):
             x[m] = xn[m]

@@ -93,15 +93,18 @@ def _keep_subtree(parent, alive, n, root):  # pragma: no cover - compiled
 class Tree:
     """Struct-of-arrays tree for one mission stage (fixed D and team-state size)."""
 
-    def __init__(self, dim: int, nx: int, groups, capacity: int = 1024, max_nodes: int = 50000):
+    def __init__(self, dim: int, nx: int, groups, capacity: int = 1024, max_nodes: int = 50000,
+                 nf: int = 0):
         self.dim = int(dim)
         self.nx = int(nx)
+        self.nf = int(nf)
         self.groups = np.asarray(groups, dtype=np.float64).reshape(-1, 3)
         self.max_nodes = int(max_nodes)
         cap = max(16, int(capacity))
         self.C = np.zeros((cap, self.dim))
         self.H = np.zeros(cap)
         self.X = np.zeros((cap, self.nx))
+        self.F = np.zeros((cap, self.nf))
         self.parent = np.full(cap, -1, dtype=np.int64)
         self.tick = np.zeros(cap, dtype=np.int64)
         self.k = np.zeros(cap, dtype=np.int64)
@@ -123,7 +126,8 @@ class Tree:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("C", "H", "X", "parent", "tick", "k", "key", "cost", "hgoal", "alive", "hash"):
+        for name in ("C", "H", "X", "F", "parent", "tick", "k", "key", "cost", "hgoal", "alive",
+                     "hash"):
             old = getattr(self, name)
             arr = np.zeros((new, *old.shape[1:]), dtype=old.dtype)
             arr[:cap] = old
@@ -133,15 +137,18 @@ class Tree:
 
     @property
     def nbytes_per_node(self) -> int:
-        names = ("C", "H", "X", "parent", "tick", "k", "key", "cost", "hgoal", "alive", "hash")
+        names = ("C", "H", "X", "F", "parent", "tick", "k", "key", "cost", "hgoal", "alive", "hash")
         return int(sum(getattr(self, a)[0:1].nbytes for a in names))
 
     @property
     def full(self) -> bool:
         return self.n_alive >= self.max_nodes
 
-    def add_nodes(self, parent: int, C, H, X, k: int, j0: int, hgoal) -> np.ndarray:
-        """Append a chain of m nodes (each the parent of the next) below ``parent``."""
+    def add_nodes(self, parent: int, C, H, X, k: int, j0: int, hgoal, F=None) -> np.ndarray:
+        """Append a chain of m nodes (each the parent of the next) below ``parent``.
+
+        ``F`` (m, nf) are the nodes' constraint floors (see ``kernels.ratchet_ok``).
+        """
         m = int(C.shape[0])
         if m == 0:
             return np.zeros(0, dtype=np.int64)
@@ -150,6 +157,8 @@ class Tree:
         self.C[s] = C
         self.H[s] = H
         self.X[s] = X
+        if F is not None:
+            self.F[s] = F
         par = np.empty(m, dtype=np.int64)
         par[0] = parent
         par[1:] = s[:-1]
@@ -176,7 +185,7 @@ class Tree:
         self.n_alive += m
         return s
 
-    def set_root(self, c, h: float, x, tick: int, k: int, hgoal: float) -> int:
+    def set_root(self, c, h: float, x, tick: int, k: int, hgoal: float, f=None) -> int:
         """Reset the tree to a single root node (safety action, stage switch, start)."""
         self.alive[: self.n] = False
         self.n = 0
@@ -186,6 +195,7 @@ class Tree:
         self.C[0] = c
         self.H[0] = h
         self.X[0] = x
+        self.F[0] = 0.0 if f is None else f
         self.parent[0] = -1
         self.tick[0] = tick
         self.k[0] = k
@@ -241,7 +251,7 @@ class Tree:
         idx = np.flatnonzero(self.alive[: self.n])
         remap = np.full(self.n, -1, dtype=np.int64)
         remap[idx] = np.arange(idx.size)
-        for name in ("C", "H", "X", "tick", "k", "key", "cost", "hgoal", "hash"):
+        for name in ("C", "H", "X", "F", "tick", "k", "key", "cost", "hgoal", "hash"):
             arr = getattr(self, name)
             arr[: idx.size] = arr[idx]
         par = self.parent[idx]
@@ -307,7 +317,6 @@ class Tree:
         return {
             "centres": self.C[idx].copy(),
             "parents": np.where(par >= 0, remap[np.maximum(par, 0)], -1),
-            "states": self.X[idx].copy(),
         }
 
     def content_bytes(self) -> bytes:
