@@ -9,8 +9,13 @@ from typing import Any
 
 
 def sizes_arg(parser: argparse.ArgumentParser, default: tuple[int, ...]) -> None:
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(default),
-                        help="team sizes (half UAVs, half UGVs)")
+    parser.add_argument(
+        "--sizes",
+        type=int,
+        nargs="+",
+        default=list(default),
+        help="team sizes (half UAVs, half UGVs)",
+    )
 
 
 def emit(result: Any) -> None:

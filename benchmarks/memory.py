@@ -1,6 +1,6 @@
 """Bytes per tree node, and a shared-planner mission's peak memory and real-time factor.
 
-    python benchmarks/memory.py [--n 200] [--duration 300] [--budget 20]
+python benchmarks/memory.py [--n 200] [--duration 300] [--budget 20]
 """
 
 from __future__ import annotations
@@ -19,9 +19,13 @@ def main() -> None:
     p.add_argument("--budget", type=int, default=None, help="samples per cycle (scenario's)")
     a = p.parse_args()
     with bench.one_core():
-        emit({"machine": bench.machine_info(),
-              "bytes_per_node": [bench.bytes_per_node(n) for n in bench.SIZES],
-              "mission": bench.bench_mission(a.n, a.duration, a.budget)})
+        emit(
+            {
+                "machine": bench.machine_info(),
+                "bytes_per_node": [bench.bytes_per_node(n) for n in bench.SIZES],
+                "mission": bench.bench_mission(a.n, a.duration, a.budget),
+            }
+        )
 
 
 if __name__ == "__main__":

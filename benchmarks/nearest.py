@@ -1,6 +1,6 @@
 """Nearest-neighbour query time at 10^3, 10^4 and 10^5 nodes (JSON).
 
-    python benchmarks/nearest.py [--queries 2000]
+python benchmarks/nearest.py [--queries 2000]
 """
 
 from __future__ import annotations

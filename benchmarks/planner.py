@@ -1,6 +1,6 @@
 """Alg. 1 expansion time and Alg. 2 cycle time without expansion, per team size.
 
-    python benchmarks/planner.py [--sizes 2 10 50 100 200 1000] [--samples 21] [--cycles 30]
+python benchmarks/planner.py [--sizes 2 10 50 100 200 1000] [--samples 21] [--cycles 30]
 """
 
 from __future__ import annotations
@@ -23,8 +23,14 @@ def main() -> None:
         exp = [bench.bench_expansion(n, samples=a.samples) for n in a.sizes]
         cyc = [bench.bench_cycle(n, cycles=a.cycles, budget=a.budget) for n in a.sizes]
         ratio = bench.bench_expansion_ratio(bench.RATIO_SIZES, samples=a.samples)
-        emit({"machine": bench.machine_info(), "expansion": exp, "cycle": cyc,
-              "expansion_ratio": ratio})
+        emit(
+            {
+                "machine": bench.machine_info(),
+                "expansion": exp,
+                "cycle": cyc,
+                "expansion_ratio": ratio,
+            }
+        )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Closed-loop rollout throughput: compiled team_cycle vs the NumPy reference.
 
-    python benchmarks/rollout.py [--sizes 2 10 50 200 1000] [--time 1.0]
+python benchmarks/rollout.py [--sizes 2 10 50 200 1000] [--time 1.0]
 """
 
 from __future__ import annotations

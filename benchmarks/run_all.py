@@ -1,6 +1,6 @@
 """Every mrptree benchmark (``mrptree.bench.run_bench``); prints the JSON, table on stderr.
 
-    python benchmarks/run_all.py [--quick] [--out FILE.json]
+python benchmarks/run_all.py [--quick] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -22,8 +22,12 @@ def main() -> None:
     sizes_arg(p, bench.SIZES)
     a = p.parse_args()
     err = Console(stderr=True)
-    res = bench.run_bench(quick=a.quick, sizes=tuple(a.sizes), out=a.out,
-                          progress=lambda m: err.print(f"[dim]bench: {m}[/]"))
+    res = bench.run_bench(
+        quick=a.quick,
+        sizes=tuple(a.sizes),
+        out=a.out,
+        progress=lambda m: err.print(f"[dim]bench: {m}[/]"),
+    )
     wide = err if err.is_terminal else Console(stderr=True, width=120)
     wide.print(bench.format_table(res))
     emit(res)

@@ -1,6 +1,6 @@
 """First-run compile time (fresh numba cache), warm start-up and ``mrptree --help``.
 
-    python benchmarks/startup.py
+python benchmarks/startup.py
 """
 
 from __future__ import annotations
@@ -12,8 +12,13 @@ from mrptree import bench
 
 def main() -> None:
     with bench.one_core():
-        emit({"machine": bench.machine_info(), "compile": bench.bench_compile(),
-              "startup": bench.bench_startup()})
+        emit(
+            {
+                "machine": bench.machine_info(),
+                "compile": bench.bench_compile(),
+                "startup": bench.bench_startup(),
+            }
+        )
 
 
 if __name__ == "__main__":

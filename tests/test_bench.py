@@ -40,10 +40,16 @@ def test_machine_info_and_pinning():
 def test_rollout_smoke():
     r = bench.bench_rollout(2, time_s=0.01, repeats=1, check_cycles=3)
     assert (r["n"], r["n_uav"], r["n_ugv"]) == (2, 1, 1)
-    _positive(r, "kernel_robot_steps_per_s", "kernel_checked_robot_steps_per_s",
-              "numpy_robot_steps_per_s", "speedup_vs_numpy")
+    _positive(
+        r,
+        "kernel_robot_steps_per_s",
+        "kernel_checked_robot_steps_per_s",
+        "numpy_robot_steps_per_s",
+        "speedup_vs_numpy",
+    )
     assert r["speedup_vs_numpy"] == pytest.approx(
-        r["kernel_robot_steps_per_s"] / r["numpy_robot_steps_per_s"])
+        r["kernel_robot_steps_per_s"] / r["numpy_robot_steps_per_s"]
+    )
     assert r["kernel_checked_feasible"] is True
     assert r["numpy_max_abs_diff"] <= 1e-12
     json.dumps(r)
@@ -93,8 +99,12 @@ def test_startup_smoke():
 
 
 def test_compile_logic(monkeypatch):
-    runs = itertools.cycle([{"to_first_cycle_s": 20.0, "compiled": 90, "package": "?"},
-                            {"to_first_cycle_s": 1.0, "compiled": 0, "package": "?"}])
+    runs = itertools.cycle(
+        [
+            {"to_first_cycle_s": 20.0, "compiled": 90, "package": "?"},
+            {"to_first_cycle_s": 1.0, "compiled": 0, "package": "?"},
+        ]
+    )
     seen = []
 
     def fake(code, env=None, timeout=0.0):
@@ -113,26 +123,64 @@ def test_compile_logic(monkeypatch):
 
 def test_run_bench_writes_json_and_table(monkeypatch, tmp_path):
     monkeypatch.setattr(bench, "RATIO_SIZES", (2, 4))
-    monkeypatch.setitem(bench.PROFILES, "quick", dict(
-        rollout_time_s=0.01, rollout_repeats=1, expansion_samples=2, expansion_warm=1,
-        ratio_samples=2,
-        cycle_cycles=2, cycle_initial=2, cycle_budget=1, nn_queries=10, mission_s=0.2,
-        mission_wall_limit_s=5.0, startup_repeats=1))
+    monkeypatch.setitem(
+        bench.PROFILES,
+        "quick",
+        dict(
+            rollout_time_s=0.01,
+            rollout_repeats=1,
+            expansion_samples=2,
+            expansion_warm=1,
+            ratio_samples=2,
+            cycle_cycles=2,
+            cycle_initial=2,
+            cycle_budget=1,
+            nn_queries=10,
+            mission_s=0.2,
+            mission_wall_limit_s=5.0,
+            startup_repeats=1,
+        ),
+    )
     monkeypatch.setattr(bench, "NN_SIZES", (100,))
-    monkeypatch.setattr(bench, "bench_mission", lambda n, d, wall_limit_s=None: {
-        "n": n, "cycles": 2, "samples_per_cycle": 20, "wall_ms_per_cycle": 50.0,
-        "peak_rss_mb": 100.0, "real_time": True})
-    monkeypatch.setattr(bench, "bench_compile", lambda: {
-        "cold": {"to_first_cycle_s": 9.0, "compiled": 5},
-        "warm": {"to_first_cycle_s": 1.0, "compiled": 0},
-        "no_recompile": True, "recompiled_with_warm_cache": 0})
-    monkeypatch.setattr(bench, "bench_startup", lambda r: {
-        "help_s_median": 0.2, "first_cycle": {}})
+    monkeypatch.setattr(
+        bench,
+        "bench_mission",
+        lambda n, d, wall_limit_s=None: {
+            "n": n,
+            "cycles": 2,
+            "samples_per_cycle": 20,
+            "wall_ms_per_cycle": 50.0,
+            "peak_rss_mb": 100.0,
+            "real_time": True,
+        },
+    )
+    monkeypatch.setattr(
+        bench,
+        "bench_compile",
+        lambda: {
+            "cold": {"to_first_cycle_s": 9.0, "compiled": 5},
+            "warm": {"to_first_cycle_s": 1.0, "compiled": 0},
+            "no_recompile": True,
+            "recompiled_with_warm_cache": 0,
+        },
+    )
+    monkeypatch.setattr(bench, "bench_startup", lambda r: {"help_s_median": 0.2, "first_cycle": {}})
     out = tmp_path / "b.json"
     res = bench.run_bench(quick=True, sizes=(2, 4), out=out)
     data = json.loads(out.read_text())
-    for k in ("machine", "rollout", "expansion", "cycle", "nn", "bytes_per_node", "mission",
-              "compile", "startup", "targets", "expansion_ratio_1000_over_100"):
+    for k in (
+        "machine",
+        "rollout",
+        "expansion",
+        "cycle",
+        "nn",
+        "bytes_per_node",
+        "mission",
+        "compile",
+        "startup",
+        "targets",
+        "expansion_ratio_1000_over_100",
+    ):
         assert k in data, k
     assert data["quick"] is True and "quick mode" in data["mission"]["note"]
     assert [r["n"] for r in data["rollout"]] == [2, 4]

@@ -27,7 +27,9 @@ def check_robot_model(model, rng) -> None:
     for i in range(7):
         single = model.step(x[i], u[i], w[i], 0.02)
         np.testing.assert_array_equal(single, batch[i])
-        np.testing.assert_array_equal(model.step(x[i][None], u[i][None], w[i][None], 0.02)[0], single)
+        np.testing.assert_array_equal(
+            model.step(x[i][None], u[i][None], w[i][None], 0.02)[0], single
+        )
     # two leading axes
     b2 = model.step(x.reshape(7, 1, -1), u.reshape(7, 1, -1), w.reshape(7, 1, -1), 0.02)
     np.testing.assert_array_equal(b2.reshape(7, -1), batch)

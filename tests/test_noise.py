@@ -27,13 +27,20 @@ def _record(noise, seconds, seed=5):
         sim.run_cycle(refA, refG)
         err_att.append(sim.mA[:, 6:9] - sim.xA[:, 6:9])
         err_rate.append(sim.mA[:, 9:12] - sim.xA[:, 9:12])
-        err_pos.append(np.concatenate([sim.mA[:, :2] - sim.xA[:, :2], sim.mG[:, :2] - sim.xG[:, :2]]))
+        err_pos.append(
+            np.concatenate([sim.mA[:, :2] - sim.xA[:, :2], sim.mG[:, :2] - sim.xG[:, :2]])
+        )
     return np.array(err_att), np.array(err_rate), np.array(err_pos)
 
 
 def test_white_noise_has_configured_std_without_filter():
-    noise = dict(NOISE_PROFILES["paper"], filter_time_constant_s=0.0, position_walk_std_m=0.0,
-                 velocity_walk_std_m_s=0.0, wind_m_s=(0.0, 0.0, 0.0))
+    noise = dict(
+        NOISE_PROFILES["paper"],
+        filter_time_constant_s=0.0,
+        position_walk_std_m=0.0,
+        velocity_walk_std_m_s=0.0,
+        wind_m_s=(0.0, 0.0, 0.0),
+    )
     att, rate, _ = _record(noise, 120.0)
     assert att.std() == pytest.approx(0.07, rel=0.05)
     assert rate.std() == pytest.approx(0.28, rel=0.05)
@@ -41,8 +48,12 @@ def test_white_noise_has_configured_std_without_filter():
 
 
 def test_filter_reduces_white_noise_as_first_order_low_pass():
-    noise = dict(NOISE_PROFILES["paper"], position_walk_std_m=0.0, velocity_walk_std_m_s=0.0,
-                 wind_m_s=(0.0, 0.0, 0.0))
+    noise = dict(
+        NOISE_PROFILES["paper"],
+        position_walk_std_m=0.0,
+        velocity_walk_std_m_s=0.0,
+        wind_m_s=(0.0, 0.0, 0.0),
+    )
     att, _, _ = _record(noise, 120.0)
     dt, tau = 0.02, noise["filter_time_constant_s"]
     beta = dt / (tau + dt)

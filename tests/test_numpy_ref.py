@@ -79,8 +79,7 @@ def test_rollout_matches_repeated_cycles(rng):
     posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
     floor = np.zeros(nA + nG + 3)
     for j in range(L):
-        team_cycle(xk, refsA[j], refsG[j], nA, nG, tm, np.zeros(3), False, posA, posG, floor,
-                   out)
+        team_cycle(xk, refsA[j], refsG[j], nA, nG, tm, np.zeros(3), False, posA, posG, floor, out)
         xk = out.copy()
         _assert_same(states[j], xk)
 

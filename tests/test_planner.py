@@ -101,11 +101,14 @@ def test_trees_identical_across_processes(sar1):
         "import json\n"
         "from mrptree.scenario import load_scenario\n"
         "from mrptree.sim.run import MissionRunner\n"
-        "r = MissionRunner(load_scenario('sar_1uav_4ugv'), planners='shared', max_duration_s=6.0).run()\n"
-        "print(json.dumps([r.summary['tree_fingerprint'], [int(v) for v in r.agents[0].fp_history.values()]]))\n"
+        "sc = load_scenario('sar_1uav_4ugv')\n"
+        "r = MissionRunner(sc, planners='shared', max_duration_s=6.0).run()\n"
+        "h = [int(v) for v in r.agents[0].fp_history.values()]\n"
+        "print(json.dumps([r.summary['tree_fingerprint'], h]))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         timeout=300).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+    ).stdout
     fp, hist = json.loads(out)
     r = MissionRunner(sar1, planners="shared", max_duration_s=6.0).run()
     assert fp == r.summary["tree_fingerprint"]
@@ -123,8 +126,9 @@ def test_safety_action_when_an_obstacle_blocks_the_path(sar1_quiet):
     def vanish(runner):
         runner.set_extra_obstacles(np.zeros((0, 6)))
 
-    r = MissionRunner(sar1_quiet, planners="shared", max_duration_s=60.0,
-                      events={35: appear, 80: vanish})
+    r = MissionRunner(
+        sar1_quiet, planners="shared", max_duration_s=60.0, events={35: appear, 80: vanish}
+    )
     res = r.run()
     safety = res.log["safety"]
     assert safety[36:80].any() and not safety[:35].any()

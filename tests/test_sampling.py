@@ -54,15 +54,30 @@ def test_identical_across_processes():
         "import json, numpy as np\n"
         "from mrptree.sampling import Sampler\n"
         "for mode in ('philox', 'halton'):\n"
-        "    s = Sampler(11, np.array([0.,0.,0.]), np.array([30.,40.,5.]), lambda c: True, mode=mode,"
+        "    s = Sampler(11, np.array([0.,0.,0.]), np.array([30.,40.,5.]), lambda c: True,"
+        " mode=mode,"
         " goal=np.array([1.,2.,3.]), goal_bias=0.2)\n"
         "    print(json.dumps([s(k).tolist() for k in range(1, 200)]))\n"
     )
-    outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                           timeout=120).stdout for _ in range(2)]
+    outs = [
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+        ).stdout
+        for _ in range(2)
+    ]
     assert outs[0] == outs[1]
-    here = [Sampler(11, np.array([0., 0., 0.]), np.array([30., 40., 5.]), lambda c: True, mode=m,
-                    goal=np.array([1., 2., 3.]), goal_bias=0.2) for m in ("philox", "halton")]
+    here = [
+        Sampler(
+            11,
+            np.array([0.0, 0.0, 0.0]),
+            np.array([30.0, 40.0, 5.0]),
+            lambda c: True,
+            mode=m,
+            goal=np.array([1.0, 2.0, 3.0]),
+            goal_bias=0.2,
+        )
+        for m in ("philox", "halton")
+    ]
     lines = outs[0].strip().splitlines()
     for s, line in zip(here, lines, strict=True):
         assert json.loads(line) == [s(k).tolist() for k in range(1, 200)]

@@ -40,22 +40,55 @@ def _base_text() -> str:
 BAD = [
     ("wrong type", lambda s: s.replace("seed = 1", 'seed = "one"'), "seed", "integer"),
     ("missing field", lambda s: s.replace('name = "sar_1uav_4ugv"\n', ""), "name", "missing"),
-    ("unknown key", lambda s: s.replace("[timing]\n", "[timing]\nspeed_of_light = 3\n"),
-     "timing.speed_of_light", "unknown key"),
+    (
+        "unknown key",
+        lambda s: s.replace("[timing]\n", "[timing]\nspeed_of_light = 3\n"),
+        "timing.speed_of_light",
+        "unknown key",
+    ),
     ("NaN", lambda s: s.replace("cycle_s = 0.1", "cycle_s = nan"), "timing.cycle_s", "finite"),
-    ("negative radius", lambda s: s.replace("radius_m = 2.0", "radius_m = -2.0"),
-     "groups[1].radius_m", "greater than 0"),
-    ("start inside an obstacle", lambda s: s.replace("start = [6.000, 6.000, 1.0]", "start = [15.0, 23.0, 1.0]"),
-     "robots[0].start", "inside an obstacle"),
-    ("start outside the workspace", lambda s: s.replace("start = [6.000, 6.000, 1.0]", "start = [45.0, 6.0, 1.0]"),
-     "robots[0].start", "outside the workspace"),
-    ("goal outside the workspace", lambda s: s.replace("center_m = [6.0, 6.0]", "center_m = [60.0, 6.0]"),
-     "mission.stages[1].goal.center_m", "outside the workspace"),
-    ("overlapping starts", lambda s: s.replace("start = [21.000, 35.000]", "start = [23.0, 33.4]"),
-     "robots[2].start", "overlaps robot"),
-    ("unknown group", lambda s: s.replace('group = "air"', 'group = "sky"'), "robots[0].group", "unknown group"),
-    ("unknown model parameter", lambda s: s.replace('group = "air"\n', 'group = "air"\nmodel = { masss_kg = 1.0 }\n'),
-     "robots[0].model.masss_kg", "unknown parameter"),
+    (
+        "negative radius",
+        lambda s: s.replace("radius_m = 2.0", "radius_m = -2.0"),
+        "groups[1].radius_m",
+        "greater than 0",
+    ),
+    (
+        "start inside an obstacle",
+        lambda s: s.replace("start = [6.000, 6.000, 1.0]", "start = [15.0, 23.0, 1.0]"),
+        "robots[0].start",
+        "inside an obstacle",
+    ),
+    (
+        "start outside the workspace",
+        lambda s: s.replace("start = [6.000, 6.000, 1.0]", "start = [45.0, 6.0, 1.0]"),
+        "robots[0].start",
+        "outside the workspace",
+    ),
+    (
+        "goal outside the workspace",
+        lambda s: s.replace("center_m = [6.0, 6.0]", "center_m = [60.0, 6.0]"),
+        "mission.stages[1].goal.center_m",
+        "outside the workspace",
+    ),
+    (
+        "overlapping starts",
+        lambda s: s.replace("start = [21.000, 35.000]", "start = [23.0, 33.4]"),
+        "robots[2].start",
+        "overlaps robot",
+    ),
+    (
+        "unknown group",
+        lambda s: s.replace('group = "air"', 'group = "sky"'),
+        "robots[0].group",
+        "unknown group",
+    ),
+    (
+        "unknown model parameter",
+        lambda s: s.replace('group = "air"\n', 'group = "air"\nmodel = { masss_kg = 1.0 }\n'),
+        "robots[0].model.masss_kg",
+        "unknown parameter",
+    ),
     ("not TOML", lambda s: s + "\n[[[broken\n", "", "not valid TOML"),
 ]
 
@@ -80,8 +113,12 @@ def test_bad_scenario_rejected_clearly(tmp_path, desc, edit, field, words):
 def test_bad_scenario_exit_code_2_without_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(_base_text().replace("cycle_s = 0.1", "cycle_s = nan"))
-    proc = subprocess.run([sys.executable, "-m", "mrptree.cli", "check", str(path)],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrptree.cli", "check", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr + proc.stdout
     assert "timing.cycle_s" in proc.stderr and str(path) in proc.stderr

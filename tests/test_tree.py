@@ -48,8 +48,15 @@ def test_cut_to_k_and_fingerprint_order_independence(rng):
     # nodes of later samples, then the cut: the tree is back to what it was
     k = int(t.k[: t.n].max())
     for extra in range(1, 6):
-        t.add_nodes(t.root, np.ones((2, 2)) * extra, np.zeros(2), np.zeros((2, 4)), k + extra, 0,
-                    np.zeros(2))
+        t.add_nodes(
+            t.root,
+            np.ones((2, 2)) * extra,
+            np.zeros(2),
+            np.zeros((2, 4)),
+            k + extra,
+            0,
+            np.zeros(2),
+        )
     assert t.fingerprint() != fp_before
     t.cut_to_k(k)
     assert t.content_bytes() == before

@@ -22,13 +22,13 @@ One cycle (:meth:`Agent.cycle`):
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
+from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kernels import (
     check_path,
     expand_segment,
@@ -38,7 +38,6 @@ from mrptree.planning.kernels import (
     start_floors,
     team_cycle,
 )
-from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.tree import Tree
 from mrptree.sampling import Sampler
 from mrptree.team import Team
@@ -79,8 +78,15 @@ class Agent:
         Team seed of S(k) (default: the scenario's).
     """
 
-    def __init__(self, team: Team, robot: int | None = None, *, budget: int | None = None,
-                 alpha: float | None = None, seed: int | None = None) -> None:
+    def __init__(
+        self,
+        team: Team,
+        robot: int | None = None,
+        *,
+        budget: int | None = None,
+        alpha: float | None = None,
+        seed: int | None = None,
+    ) -> None:
         self.team = team
         sc = team.scenario
         self._original_scenario = sc
@@ -135,8 +141,9 @@ class Agent:
         self.tm = self._kernel_tuple(st)
         nx = 12 * st.activeA.size + 5 * st.activeG.size
         self.nf = 2 * st.active.size + 3
-        self.tree = Tree(f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes,
-                         nf=self.nf)
+        self.tree = Tree(
+            f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes, nf=self.nf
+        )
         self._bufC = np.empty((self.horizon_nodes, f.dim))
         self._bufH = np.empty(self.horizon_nodes)
         self._bufX = np.empty((self.horizon_nodes, nx))
@@ -152,8 +159,13 @@ class Agent:
             return bool(refs_free(bufA, bufG, tmA))
 
         self.sampler = Sampler(
-            self.seed + 7919 * si, f.lo, f.hi, free, mode=sc.planner.sampler,
-            goal=st.goal_sample(), goal_bias=sc.planner.goal_bias,
+            self.seed + 7919 * si,
+            f.lo,
+            f.hi,
+            free,
+            mode=sc.planner.sampler,
+            goal=st.goal_sample(),
+            goal_bias=sc.planner.goal_bias,
         )
         if sc.planner.heuristic == "geodesic":
             self.cost_to_go = GeodesicHeuristic(f, self.tm, st.goal_c, st.goal_r_tree)
@@ -161,7 +173,9 @@ class Agent:
             self.cost_to_go = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
         self._reset_root(team_x, tick)
 
-    def remove_robots(self, robot_ids: list[int], states_by_id: dict[int, np.ndarray], tick: int) -> None:
+    def remove_robots(
+        self, robot_ids: list[int], states_by_id: dict[int, np.ndarray], tick: int
+    ) -> None:
         """Remove failed robots from the team (a rule every survivor applies identically).
 
         ``robot_ids`` are original robot ids (scenario indices); ``states_by_id`` holds the
@@ -188,8 +202,10 @@ class Agent:
         order0 = Team(sc0).order
         self._x0 = [x0_all[order0.index(i)] for i in self.ids]
         self._hold = [Team.safety_reference(x) for x in self._x0]
-        team_x = [np.asarray(states_by_id.get(i, self._x0[t]), dtype=np.float64)
-                  for t, i in enumerate(self.ids)]
+        team_x = [
+            np.asarray(states_by_id.get(i, self._x0[t]), dtype=np.float64)
+            for t, i in enumerate(self.ids)
+        ]
         si = self.stage_index
         while si < len(self.stages) - 1 and self.stages[si].active.size == 0:
             si += 1
@@ -291,14 +307,40 @@ class Agent:
             s = self.sampler(self.k)
             near = tree.nearest(s)
             m = expand_segment(
-                tree.C[near], float(tree.H[near]), tree.X[near], tree.F[near], s, st.goal_c,
-                st.goal_r_tree, f.SA, f.bA, f.yawA, f.SG, f.bG, self.tm, self.horizon_nodes,
-                f.gain, f.speed, EPS_SAMPLE_M, self._bufC, self._bufH, self._bufX, self._bufF,
+                tree.C[near],
+                float(tree.H[near]),
+                tree.X[near],
+                tree.F[near],
+                s,
+                st.goal_c,
+                st.goal_r_tree,
+                f.SA,
+                f.bA,
+                f.yawA,
+                f.SG,
+                f.bG,
+                self.tm,
+                self.horizon_nodes,
+                f.gain,
+                f.speed,
+                EPS_SAMPLE_M,
+                self._bufC,
+                self._bufH,
+                self._bufX,
+                self._bufF,
             )
             if m:
                 C = self._bufC[:m]
-                slots = tree.add_nodes(near, C, self._bufH[:m], self._bufX[:m], self.k, 0,
-                                       self.cost_to_go(C), F=self._bufF[:m])
+                slots = tree.add_nodes(
+                    near,
+                    C,
+                    self._bufH[:m],
+                    self._bufX[:m],
+                    self.k,
+                    0,
+                    self.cost_to_go(C),
+                    F=self._bufF[:m],
+                )
                 if self.stage_index not in self.tree_reached and tree.hgoal[slots[-1]] == 0.0:
                     self.tree_reached[self.stage_index] = self.tick
 
@@ -306,7 +348,9 @@ class Agent:
     def node_refs(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
         return self.stage.formation.references(self.tree.C[slot], float(self.tree.H[slot]))
 
-    def cycle(self, tick: int, team_meas: list[np.ndarray | None], k_others: list[int]) -> CycleResult:
+    def cycle(
+        self, tick: int, team_meas: list[np.ndarray | None], k_others: list[int]
+    ) -> CycleResult:
         """One iteration of Alg. 2 at ``tick`` (team-order measured states, None = missing)."""
         t0 = time.perf_counter()
         self.tick = tick
@@ -375,9 +419,15 @@ class Agent:
                     # UAVs hover at the planned position (the wind offset of the measured
                     # one would otherwise be latched in and doubled); UGVs brake where they are
                     self._safety_refs = (
-                        np.array([Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
-                                  for t in st.activeA]).reshape(-1, 4),
-                        np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
+                        np.array(
+                            [
+                                Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
+                                for t in st.activeA
+                            ]
+                        ).reshape(-1, 4),
+                        np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(
+                            -1, 3
+                        ),
                     )
                 ra, rg = self._safety_refs
                 refA[st.activeA] = ra
@@ -388,9 +438,23 @@ class Agent:
                 floor = np.zeros(st.active.size + 3)
                 x_from = x_meas
                 if self.team.scenario.planner.reset_from == "predicted":
-                    x_from = self._pack([p if p is not None else m for p, m in zip(pred, team_x, strict=True)])
-                team_cycle(x_from, ra, rg, st.activeA.size, st.activeG.size, self.tm, np.zeros(3),
-                           False, posA, posG, floor, xn)
+                    x_from = self._pack(
+                        [p if p is not None else m for p, m in zip(pred, team_x, strict=True)]
+                    )
+                team_cycle(
+                    x_from,
+                    ra,
+                    rg,
+                    st.activeA.size,
+                    st.activeG.size,
+                    self.tm,
+                    np.zeros(3),
+                    False,
+                    posA,
+                    posG,
+                    floor,
+                    xn,
+                )
                 after = list(team_x)
                 for t, xs in zip(st.active, self._split(xn), strict=True):
                     after[t] = xs
@@ -410,9 +474,17 @@ class Agent:
         for e in events:
             self.events.append((tick, e))
         return CycleResult(
-            tick=tick, refA=refA, refG=refG, safety=safety, k_team=k_team, stage=st.index,
-            arrived=self.arrived, prediction=pred, plan_ms=1e3 * (t1 - t0),
-            expand_ms=1e3 * (t2 - t1), events=events,
+            tick=tick,
+            refA=refA,
+            refG=refG,
+            safety=safety,
+            k_team=k_team,
+            stage=st.index,
+            arrived=self.arrived,
+            prediction=pred,
+            plan_ms=1e3 * (t1 - t0),
+            expand_ms=1e3 * (t2 - t1),
+            events=events,
         )
 
     def _split(self, flat: np.ndarray) -> list[np.ndarray]:
@@ -486,8 +558,9 @@ class Agent:
                     refsA[j], refsG[j] = self.node_refs(s)
             out = np.empty((L, x_meas.size))
             r0A, r0G = self.node_refs(tree.root)
-            bad = check_path(x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size,
-                             self.tm, L, out)
+            bad = check_path(
+                x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size, self.tm, L, out
+            )
             if bad >= L:
                 return path
             tree.remove_subtree(steps[bad])

@@ -65,14 +65,34 @@ TARGETS = {
 
 # settings of the full run and of --quick
 PROFILES: dict[str, dict[str, Any]] = {
-    "full": dict(rollout_time_s=1.0, rollout_repeats=5, expansion_samples=21, expansion_warm=3,
-                 ratio_samples=41,
-                 cycle_cycles=30, cycle_initial=100, cycle_budget=5, nn_queries=2000,
-                 mission_s=300.0, mission_wall_limit_s=900.0, startup_repeats=5),
-    "quick": dict(rollout_time_s=0.15, rollout_repeats=3, expansion_samples=9, expansion_warm=1,
-                  ratio_samples=15,
-                  cycle_cycles=6, cycle_initial=10, cycle_budget=1, nn_queries=300,
-                  mission_s=5.0, mission_wall_limit_s=120.0, startup_repeats=3),
+    "full": dict(
+        rollout_time_s=1.0,
+        rollout_repeats=5,
+        expansion_samples=21,
+        expansion_warm=3,
+        ratio_samples=41,
+        cycle_cycles=30,
+        cycle_initial=100,
+        cycle_budget=5,
+        nn_queries=2000,
+        mission_s=300.0,
+        mission_wall_limit_s=900.0,
+        startup_repeats=5,
+    ),
+    "quick": dict(
+        rollout_time_s=0.15,
+        rollout_repeats=3,
+        expansion_samples=9,
+        expansion_warm=1,
+        ratio_samples=15,
+        cycle_cycles=6,
+        cycle_initial=10,
+        cycle_budget=1,
+        nn_queries=300,
+        mission_s=5.0,
+        mission_wall_limit_s=120.0,
+        startup_repeats=3,
+    ),
 }
 
 
@@ -160,8 +180,9 @@ def _rollout_setup(n: int):
     return team, tm, x0, refA, refG
 
 
-def bench_rollout(n: int, *, time_s: float = 0.5, repeats: int = 3, check_cycles: int = 50
-                  ) -> dict[str, Any]:
+def bench_rollout(
+    n: int, *, time_s: float = 0.5, repeats: int = 3, check_cycles: int = 50
+) -> dict[str, Any]:
     """Rollout throughput at team size ``n`` (robot-steps per second, warm).
 
     Each repeat propagates the team over enough planner cycles to take about
@@ -192,8 +213,9 @@ def bench_rollout(n: int, *, time_s: float = 0.5, repeats: int = 3, check_cycles
         ok = True
         t0 = time.perf_counter()
         for _ in range(cycles):
-            ok &= bool(team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG,
-                                  floor.copy(), out))
+            ok &= bool(
+                team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, floor.copy(), out)
+            )
             x, out = out, x
         return time.perf_counter() - t0, ok
 
@@ -296,8 +318,9 @@ def bench_expansion(n: int, *, samples: int = 11, warm: int = 2) -> dict[str, An
     }
 
 
-def bench_expansion_ratio(sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 11,
-                          warm: int = 2) -> dict[str, Any]:
+def bench_expansion_ratio(
+    sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 11, warm: int = 2
+) -> dict[str, Any]:
     """Alg. 1 time ratio between two team sizes, measured interleaved.
 
     One Agent per size (as in :func:`bench_expansion`); their timed ``expand(1)`` calls
@@ -313,8 +336,9 @@ def bench_expansion_ratio(sizes: Sequence[int] = RATIO_SIZES, *, samples: int = 
     from mrptree.agent import Agent
 
     small, large = (int(s) for s in sizes)
-    agents = {n: Agent(_team(n, "rescue", initial_samples=0), None, budget=0)
-              for n in (small, large)}
+    agents = {
+        n: Agent(_team(n, "rescue", initial_samples=0), None, budget=0) for n in (small, large)
+    }
     times: dict[int, list[float]] = {small: [], large: []}
     nodes: dict[int, int] = {small: 0, large: 0}
     for a in agents.values():
@@ -359,8 +383,7 @@ def _predicted(agent) -> list:
     return out
 
 
-def bench_cycle(n: int, *, cycles: int = 20, initial: int = 50, budget: int = 5
-                ) -> dict[str, Any]:
+def bench_cycle(n: int, *, cycles: int = 20, initial: int = 50, budget: int = 5) -> dict[str, Any]:
     """Time per Alg. 2 cycle without the expansion, at team size ``n``.
 
     An Agent of the ``rescue`` mission (``initial`` samples before tick 0, ``budget``
@@ -419,8 +442,9 @@ def _bench_nnindex():
     return None
 
 
-def bench_nn(sizes: Sequence[int] = NN_SIZES, *, n_queries: int = 2000, dim: int = 3
-             ) -> dict[str, Any]:
+def bench_nn(
+    sizes: Sequence[int] = NN_SIZES, *, n_queries: int = 2000, dim: int = 3
+) -> dict[str, Any]:
     """Single nearest-neighbour query time on ``sizes`` nodes (``bench_nn_query``)."""
     mod = _bench_nnindex()
     if mod is None:  # pragma: no cover - installed without the repository
@@ -458,16 +482,24 @@ def bytes_per_node(n: int) -> dict[str, Any]:
     }
 
 
-def _run_child(code: str, env: dict[str, str] | None = None, timeout: float = 3600.0
-               ) -> dict[str, Any]:
+def _run_child(
+    code: str, env: dict[str, str] | None = None, timeout: float = 3600.0
+) -> dict[str, Any]:
     """Run ``python -c code`` and parse the last stdout line as JSON."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          env=env, timeout=timeout, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        check=False,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(
-            f"benchmark subprocess failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+            f"benchmark subprocess failed ({proc.returncode}):\n{proc.stderr[-4000:]}"
+        )
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
     out = json.loads(lines[-1])
     out["process_wall_s"] = wall
@@ -478,8 +510,9 @@ class _WallLimit(Exception):
     """Raised from the progress callback to stop a mission at the wall-time limit."""
 
 
-def _child_mission(n: int, duration_s: float, budget: int | None,
-                   wall_limit_s: float | None = None) -> None:
+def _child_mission(
+    n: int, duration_s: float, budget: int | None, wall_limit_s: float | None = None
+) -> None:
     """Subprocess body of :func:`bench_mission` (prints one JSON line)."""
     import resource
 
@@ -525,34 +558,42 @@ def _child_mission(n: int, duration_s: float, budget: int | None,
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     stages = [st["name"] for st in summary.get("stages", []) if st["reached_at_s"] is not None]
     pm = np.asarray(planner_ms) if planner_ms else np.zeros(1)
-    print(json.dumps({
-        "n": n,
-        "mission_s_limit": duration_s,
-        "wall_limit_s": wall_limit_s,
-        "stopped_by_wall_limit": stopped,
-        "samples_per_cycle": sc.planner.samples_per_cycle,
-        "cycles": cycles,
-        "simulated_s": cycles * sc.timing.cycle_s,
-        "mission_complete": bool(summary.get("mission_complete", False)),
-        "stages_reached": stages,
-        "stage_at_end": int(agent.stage_index),
-        "setup_s": setup,
-        "run_wall_s": wall,
-        "wall_ms_per_cycle": 1e3 * wall / max(1, cycles),
-        "planner_ms_per_cycle_mean": float(pm.mean()),
-        "planner_ms_per_cycle_median": float(np.median(pm)),
-        "planner_ms_per_cycle_p95": float(np.percentile(pm, 95)),
-        "planner_ms_per_cycle_max": float(pm.max()),
-        "plan_ms_no_expansion_median": float(np.median(plan_ms)) if plan_ms else None,
-        "tree_nodes_max": max(nodes) if nodes else 0,
-        "peak_rss_mb": rss1 / 1024.0,
-        "rss_before_mission_mb": rss0 / 1024.0,
-        "safety_actions": int(agent.safety_count),
-    }))
+    print(
+        json.dumps(
+            {
+                "n": n,
+                "mission_s_limit": duration_s,
+                "wall_limit_s": wall_limit_s,
+                "stopped_by_wall_limit": stopped,
+                "samples_per_cycle": sc.planner.samples_per_cycle,
+                "cycles": cycles,
+                "simulated_s": cycles * sc.timing.cycle_s,
+                "mission_complete": bool(summary.get("mission_complete", False)),
+                "stages_reached": stages,
+                "stage_at_end": int(agent.stage_index),
+                "setup_s": setup,
+                "run_wall_s": wall,
+                "wall_ms_per_cycle": 1e3 * wall / max(1, cycles),
+                "planner_ms_per_cycle_mean": float(pm.mean()),
+                "planner_ms_per_cycle_median": float(np.median(pm)),
+                "planner_ms_per_cycle_p95": float(np.percentile(pm, 95)),
+                "planner_ms_per_cycle_max": float(pm.max()),
+                "plan_ms_no_expansion_median": float(np.median(plan_ms)) if plan_ms else None,
+                "tree_nodes_max": max(nodes) if nodes else 0,
+                "peak_rss_mb": rss1 / 1024.0,
+                "rss_before_mission_mb": rss0 / 1024.0,
+                "safety_actions": int(agent.safety_count),
+            }
+        )
+    )
 
 
-def bench_mission(n: int = MISSION_N, duration_s: float = 300.0, budget: int | None = None,
-                  wall_limit_s: float | None = None) -> dict[str, Any]:
+def bench_mission(
+    n: int = MISSION_N,
+    duration_s: float = 300.0,
+    budget: int | None = None,
+    wall_limit_s: float | None = None,
+) -> dict[str, Any]:
     """A shared-planner mission of ``n`` robots in a subprocess (default noise).
 
     Reports wall time per cycle (planner, world simulation and logging) against the
@@ -562,14 +603,17 @@ def bench_mission(n: int = MISSION_N, duration_s: float = 300.0, budget: int | N
     (default: the scenario's). The run stops at ``duration_s`` of simulated time, when
     complete, or (``stopped_by_wall_limit``) after ``wall_limit_s`` of wall time.
     """
-    code = (f"from mrptree.bench import _child_mission; "
-            f"_child_mission({int(n)}, {float(duration_s)!r}, {budget!r}, {wall_limit_s!r})")
+    code = (
+        f"from mrptree.bench import _child_mission; "
+        f"_child_mission({int(n)}, {float(duration_s)!r}, {budget!r}, {wall_limit_s!r})"
+    )
     out = _run_child(code)
     out["cycle_s"] = CYCLE_S
     out["real_time"] = out["wall_ms_per_cycle"] <= 1e3 * CYCLE_S
     out["planner_real_time"] = out["planner_ms_per_cycle_mean"] <= 1e3 * CYCLE_S
-    out["real_time_budget_estimate"] = (
-        int(out["samples_per_cycle"] * 1e3 * CYCLE_S / out["wall_ms_per_cycle"]))
+    out["real_time_budget_estimate"] = int(
+        out["samples_per_cycle"] * 1e3 * CYCLE_S / out["wall_ms_per_cycle"]
+    )
     return out
 
 
@@ -612,8 +656,11 @@ def _snapshot_package(dest: Path) -> Path:
     """
     src = Path(__file__).resolve().parent
     root = dest / "src"
-    shutil.copytree(src, root / "mrptree",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc", "*.pyc"))
+    shutil.copytree(
+        src,
+        root / "mrptree",
+        ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc", "*.pyc"),
+    )
     return root
 
 
@@ -631,9 +678,13 @@ def bench_compile(attempts: int = 2) -> dict[str, Any]:
     for attempt in range(1, attempts + 1):
         with tempfile.TemporaryDirectory(prefix="mrptree-compile-") as tmp:
             path = _snapshot_package(Path(tmp))
-            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"),
-                       PYTHONPATH=os.pathsep.join(
-                           [str(path), *filter(None, [os.environ.get("PYTHONPATH")])]))
+            env = dict(
+                os.environ,
+                NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"),
+                PYTHONPATH=os.pathsep.join(
+                    [str(path), *filter(None, [os.environ.get("PYTHONPATH")])]
+                ),
+            )
             try:
                 cold = _run_child(_FIRST_CYCLE, env=env)
                 warm = _run_child(_FIRST_CYCLE, env=env)
@@ -691,7 +742,9 @@ def evaluate_targets(res: dict[str, Any]) -> dict[str, Any]:
     if big:
         worst = min(r["kernel_robot_steps_per_s"] for r in big)
         out["rollout_3e6_robot_steps_per_s_n_ge_10"] = {
-            "met": worst >= TARGETS["rollout_robot_steps_per_s_min"], "worst": worst}
+            "met": worst >= TARGETS["rollout_robot_steps_per_s_min"],
+            "worst": worst,
+        }
     if 10 in roll:
         sp = roll[10]["speedup_vs_numpy"]
         need = TARGETS["rollout_speedup_vs_numpy_at_10_min"]
@@ -703,8 +756,10 @@ def evaluate_targets(res: dict[str, Any]) -> dict[str, Any]:
     cyc = {r["n"]: r for r in res.get("cycle", [])}
     if 200 in cyc:
         v = cyc[200]["plan_ms_median"]
-        out["alg2_overhead_le_2ms_at_200"] = {"met": v <= TARGETS["alg2_overhead_ms_at_200_max"],
-                                              "plan_ms": v}
+        out["alg2_overhead_le_2ms_at_200"] = {
+            "met": v <= TARGETS["alg2_overhead_ms_at_200_max"],
+            "plan_ms": v,
+        }
     nn = res.get("nn", {})
     rows = {r["n_nodes"]: r for r in nn.get("rows", [])}
     if 10**5 in rows:
@@ -712,22 +767,34 @@ def evaluate_targets(res: dict[str, Any]) -> dict[str, Any]:
         out["nn_le_100us_at_1e5"] = {"met": v <= TARGETS["nn_query_us_at_1e5_max"], "us": v}
     m = res.get("mission")
     if m:
-        out["real_time_at_200"] = {"met": bool(m["real_time"]),
-                                   "wall_ms_per_cycle": m["wall_ms_per_cycle"],
-                                   "samples_per_cycle": m["samples_per_cycle"]}
+        out["real_time_at_200"] = {
+            "met": bool(m["real_time"]),
+            "wall_ms_per_cycle": m["wall_ms_per_cycle"],
+            "samples_per_cycle": m["samples_per_cycle"],
+        }
     st = res.get("startup")
     if st:
-        out["help_lt_1s"] = {"met": st["help_s_median"] < TARGETS["help_s_max"],
-                             "s": st["help_s_median"]}
+        out["help_lt_1s"] = {
+            "met": st["help_s_median"] < TARGETS["help_s_max"],
+            "s": st["help_s_median"],
+        }
     comp = res.get("compile")
     if comp:
-        out["no_recompile_warm_cache"] = {"met": bool(comp["no_recompile"]),
-                                          "recompiled": comp["recompiled_with_warm_cache"]}
+        out["no_recompile_warm_cache"] = {
+            "met": bool(comp["no_recompile"]),
+            "recompiled": comp["recompiled_with_warm_cache"],
+        }
     return out
 
 
-def run_bench(quick: bool = False, sizes: Sequence[int] = SIZES, out: Path | None = None,
-              *, progress: Any = None, pin: bool = True) -> dict[str, Any]:
+def run_bench(
+    quick: bool = False,
+    sizes: Sequence[int] = SIZES,
+    out: Path | None = None,
+    *,
+    progress: Any = None,
+    pin: bool = True,
+) -> dict[str, Any]:
     """Run every benchmark on one core; write JSON to ``out`` (if given) and return it.
 
     ``quick`` uses short timings, a 5 s mission and few samples (about two minutes on a
@@ -752,30 +819,45 @@ def run_bench(quick: bool = False, sizes: Sequence[int] = SIZES, out: Path | Non
         res["machine"] = machine_info()
         res["machine"]["pinned_core"] = core
         say("rollout")
-        res["rollout"] = [bench_rollout(n, time_s=prof["rollout_time_s"],
-                                        repeats=prof["rollout_repeats"]) for n in sizes]
+        res["rollout"] = [
+            bench_rollout(n, time_s=prof["rollout_time_s"], repeats=prof["rollout_repeats"])
+            for n in sizes
+        ]
         say("expansion")
-        res["expansion"] = [bench_expansion(n, samples=prof["expansion_samples"],
-                                            warm=prof["expansion_warm"]) for n in exp_sizes]
+        res["expansion"] = [
+            bench_expansion(n, samples=prof["expansion_samples"], warm=prof["expansion_warm"])
+            for n in exp_sizes
+        ]
         say("expansion ratio (interleaved)")
-        ratio = bench_expansion_ratio(RATIO_SIZES, samples=prof["ratio_samples"],
-                                      warm=prof["expansion_warm"])
+        ratio = bench_expansion_ratio(
+            RATIO_SIZES, samples=prof["ratio_samples"], warm=prof["expansion_warm"]
+        )
         res["expansion_ratio"] = ratio
         res["expansion_ratio_sizes"] = ratio["sizes"]
         res["expansion_ratio_1000_over_100"] = ratio["ratio"]
         res["expansion_per_node_ratio_1000_over_100"] = ratio["ratio_per_node"]
         say("alg. 2 cycle")
-        res["cycle"] = [bench_cycle(n, cycles=prof["cycle_cycles"], initial=prof["cycle_initial"],
-                                    budget=prof["cycle_budget"]) for n in sizes]
+        res["cycle"] = [
+            bench_cycle(
+                n,
+                cycles=prof["cycle_cycles"],
+                initial=prof["cycle_initial"],
+                budget=prof["cycle_budget"],
+            )
+            for n in sizes
+        ]
         say("nearest neighbour")
         res["nn"] = bench_nn(NN_SIZES, n_queries=prof["nn_queries"])
         res["bytes_per_node"] = [bytes_per_node(n) for n in sizes]
         say(f"mission n={MISSION_N} ({prof['mission_s']:g} s)")
-        res["mission"] = bench_mission(MISSION_N, prof["mission_s"],
-                                       wall_limit_s=prof.get("mission_wall_limit_s"))
+        res["mission"] = bench_mission(
+            MISSION_N, prof["mission_s"], wall_limit_s=prof.get("mission_wall_limit_s")
+        )
         res["mission"]["note"] = (
-            "quick mode: a short mission, not the 5-minute one" if quick
-            else "5-minute mission limit (stops earlier if complete)")
+            "quick mode: a short mission, not the 5-minute one"
+            if quick
+            else "5-minute mission limit (stops earlier if complete)"
+        )
         say("compile (fresh numba cache)")
         res["compile"] = bench_compile()
         say("start-up")
@@ -812,56 +894,85 @@ def format_table(results: dict[str, Any]):
     ns = sorted(set(roll) | set(exp) | set(cyc) | set(mem))
     m = results.get("machine", {})
     per = Table(title="per team size (half UAVs, half UGVs)", box=box.SIMPLE_HEAD)
-    for col in ("n", "kernel steps/s", "+check steps/s", "numpy steps/s", "speedup",
-                "Alg.1 ms/sample", "Alg.2 ms (no exp.)", "bytes/node"):
+    for col in (
+        "n",
+        "kernel steps/s",
+        "+check steps/s",
+        "numpy steps/s",
+        "speedup",
+        "Alg.1 ms/sample",
+        "Alg.2 ms (no exp.)",
+        "bytes/node",
+    ):
         per.add_column(col, justify="right")
     for n in ns:
         r, e, c, b = roll.get(n, {}), exp.get(n, {}), cyc.get(n, {}), mem.get(n, {})
-        per.add_row(str(n), _fmt(r.get("kernel_robot_steps_per_s")),
-                    _fmt(r.get("kernel_checked_robot_steps_per_s")),
-                    _fmt(r.get("numpy_robot_steps_per_s")),
-                    _fmt(r.get("speedup_vs_numpy"), ".1f"),
-                    _fmt(e.get("expand_ms_median")), _fmt(c.get("plan_ms_median")),
-                    _fmt(b.get("tree_bytes_per_node"), "d"))
+        per.add_row(
+            str(n),
+            _fmt(r.get("kernel_robot_steps_per_s")),
+            _fmt(r.get("kernel_checked_robot_steps_per_s")),
+            _fmt(r.get("numpy_robot_steps_per_s")),
+            _fmt(r.get("speedup_vs_numpy"), ".1f"),
+            _fmt(e.get("expand_ms_median")),
+            _fmt(c.get("plan_ms_median")),
+            _fmt(b.get("tree_bytes_per_node"), "d"),
+        )
     single = Table(title="single measurements", box=box.SIMPLE_HEAD)
     single.add_column("measurement")
     single.add_column("value", justify="right")
     if "expansion_ratio_1000_over_100" in results:
         lo, hi = results.get("expansion_ratio_sizes", RATIO_SIZES)
         er = results.get("expansion_ratio", {})
-        single.add_row(f"Alg. 1 time n={hi} / n={lo}: medians (means, per node)",
-                       f"{results['expansion_ratio_1000_over_100']:.2f} "
-                       f"({_fmt(er.get('ratio_mean'), '.2f')}, "
-                       f"{_fmt(results.get('expansion_per_node_ratio_1000_over_100'), '.2f')})")
+        single.add_row(
+            f"Alg. 1 time n={hi} / n={lo}: medians (means, per node)",
+            f"{results['expansion_ratio_1000_over_100']:.2f} "
+            f"({_fmt(er.get('ratio_mean'), '.2f')}, "
+            f"{_fmt(results.get('expansion_per_node_ratio_1000_over_100'), '.2f')})",
+        )
     for row in results.get("nn", {}).get("rows", []):
-        single.add_row(f"NN query, {row['n_nodes']:,} nodes: median us (bulk-built)",
-                       f"{row['query_median_us']:.2f} ({row['bulk_query_median_us']:.2f})")
+        single.add_row(
+            f"NN query, {row['n_nodes']:,} nodes: median us (bulk-built)",
+            f"{row['query_median_us']:.2f} ({row['bulk_query_median_us']:.2f})",
+        )
     mi = results.get("mission")
     if mi:
-        single.add_row(f"mission n={mi['n']}, {mi['samples_per_cycle']} samples/cycle, "
-                       f"{mi['cycles']} cycles: wall ms/cycle (real time?)",
-                       f"{mi['wall_ms_per_cycle']:.1f} ({_fmt(mi['real_time'])})")
+        single.add_row(
+            f"mission n={mi['n']}, {mi['samples_per_cycle']} samples/cycle, "
+            f"{mi['cycles']} cycles: wall ms/cycle (real time?)",
+            f"{mi['wall_ms_per_cycle']:.1f} ({_fmt(mi['real_time'])})",
+        )
         if "real_time_budget_estimate" in mi:
-            single.add_row(f"mission n={mi['n']}: samples/cycle that would fit real time (est.)",
-                           str(mi["real_time_budget_estimate"]))
+            single.add_row(
+                f"mission n={mi['n']}: samples/cycle that would fit real time (est.)",
+                str(mi["real_time_budget_estimate"]),
+            )
         if mi.get("plan_ms_no_expansion_median") is not None:
-            single.add_row(f"mission n={mi['n']}: Alg. 2 ms without expansion (median)",
-                           f"{mi['plan_ms_no_expansion_median']:.2f}")
-        single.add_row(f"mission n={mi['n']}: peak RSS MB (tree nodes max)",
-                       f"{mi['peak_rss_mb']:.0f} ({mi.get('tree_nodes_max', '?')})")
+            single.add_row(
+                f"mission n={mi['n']}: Alg. 2 ms without expansion (median)",
+                f"{mi['plan_ms_no_expansion_median']:.2f}",
+            )
+        single.add_row(
+            f"mission n={mi['n']}: peak RSS MB (tree nodes max)",
+            f"{mi['peak_rss_mb']:.0f} ({mi.get('tree_nodes_max', '?')})",
+        )
     co = results.get("compile")
     if co:
-        single.add_row("fresh numba cache: s to first cycle (signatures compiled)",
-                       f"{co['cold']['to_first_cycle_s']:.2f} ({co['cold']['compiled']})")
-        single.add_row("warm cache: s to first cycle (recompiled)",
-                       f"{co['warm']['to_first_cycle_s']:.2f} ({co['warm']['compiled']})")
+        single.add_row(
+            "fresh numba cache: s to first cycle (signatures compiled)",
+            f"{co['cold']['to_first_cycle_s']:.2f} ({co['cold']['compiled']})",
+        )
+        single.add_row(
+            "warm cache: s to first cycle (recompiled)",
+            f"{co['warm']['to_first_cycle_s']:.2f} ({co['warm']['compiled']})",
+        )
     su = results.get("startup")
     if su:
         single.add_row("mrptree --help s", _fmt(su["help_s_median"], ".3f"))
         fc = su.get("first_cycle") or {}
         if "to_first_cycle_s" in fc:
-            single.add_row("default cache: s to first cycle of a run",
-                           f"{fc['to_first_cycle_s']:.2f}")
+            single.add_row(
+                "default cache: s to first cycle of a run", f"{fc['to_first_cycle_s']:.2f}"
+            )
     tgt = Table(title="targets", box=box.SIMPLE_HEAD)
     tgt.add_column("target")
     tgt.add_column("value", justify="right")
@@ -870,10 +981,14 @@ def format_table(results: dict[str, Any]):
         val = next((x for key, x in v.items() if key != "met"), None)
         tgt.add_row(k, _fmt(val), "yes" if v["met"] else "[bold red]NO[/]")
     title = "mrptree bench" + (" (quick)" if results.get("quick") else "")
-    outer = Table(title=title, show_header=False, box=None,
-                  caption=f"{m.get('cpu_model', '?')}, one core; python {m.get('python', '?')}, "
-                  f"numpy {m.get('numpy', '?')}, numba {m.get('numba', '?')}; load average "
-                  f"{_fmt((m.get('load_average_1_5_15') or [None])[0], '.2f')}")
+    outer = Table(
+        title=title,
+        show_header=False,
+        box=None,
+        caption=f"{m.get('cpu_model', '?')}, one core; python {m.get('python', '?')}, "
+        f"numpy {m.get('numpy', '?')}, numba {m.get('numba', '?')}; load average "
+        f"{_fmt((m.get('load_average_1_5_15') or [None])[0], '.2f')}",
+    )
     outer.add_column()
     outer.add_row(per)
     outer.add_row(single)

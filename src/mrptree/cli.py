@@ -43,7 +43,13 @@ def _load(scenario: str, **overrides):
 
 
 def _progress(total_label: str):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     return Progress(
         TextColumn(total_label),
@@ -68,7 +74,9 @@ def scenarios() -> None:
 
 
 @app.command()
-def check(scenario: Annotated[str, typer.Argument(help="bundled name or path to a .toml/.yaml")]) -> None:
+def check(
+    scenario: Annotated[str, typer.Argument(help="bundled name or path to a .toml/.yaml")],
+) -> None:
     """Validate a scenario and print a short description."""
     sc = _load(scenario)
     console.print(sc.describe(), highlight=False)
@@ -90,12 +98,18 @@ def simulate(
     res = run_scripted(sc, seed=seed)
     js, npz = save_run(out, res["summary"], res["log"], res["snapshots"])
     s = res["summary"]
-    png = top_view(sc, res["log"], res["snapshots"][0], out / "top_view.png",
-                   f"{sc.name}: scripted reference, seed {s['seed']}",
-                   path_label="scripted reference path")
+    png = top_view(
+        sc,
+        res["log"],
+        res["snapshots"][0],
+        out / "top_view.png",
+        f"{sc.name}: scripted reference, seed {s['seed']}",
+        path_label="scripted reference path",
+    )
     console.print(
         f"simulated {s['duration_s']} s: goal reached {s['goal_reached']}, collisions "
-        f"{s['collisions']}, mean tracking error {s['mean_tracking_error_m']} m -> {js}, {npz}, {png}",
+        f"{s['collisions']}, mean tracking error {s['mean_tracking_error_m']} m "
+        f"-> {js}, {npz}, {png}",
         highlight=False,
     )
 
@@ -106,7 +120,9 @@ def run(
     out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("runs/latest"),
     seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
     alpha: Annotated[float | None, typer.Option(help="correction gain of Eq. 21 (0 = off)")] = None,
-    planners: Annotated[Planners, typer.Option(help="one planner per robot, or one shared")] = Planners.per_robot,
+    planners: Annotated[
+        Planners, typer.Option(help="one planner per robot, or one shared")
+    ] = Planners.per_robot,
     noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
     max_duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
@@ -120,23 +136,28 @@ def run(
     from mrptree.runlog import save_run
     from mrptree.sim.run import MissionRunner
 
-    runner = MissionRunner(sc, seed=seed, alpha=alpha, planners=planners.value,
-                           max_duration_s=max_duration)
+    runner = MissionRunner(
+        sc, seed=seed, alpha=alpha, planners=planners.value, max_duration_s=max_duration
+    )
     with _progress(f"{sc.name} ({planners.value})") as prog:
         task = prog.add_task("run", total=runner.max_ticks)
         res = runner.run(progress=lambda k, n: prog.update(task, completed=k))
     s = res.summary
-    js, npz = save_run(out, s, res.log, res.snapshots)
+    save_run(out, s, res.log, res.snapshots)
     if plots:
         from mrptree.viz.plots import top_view, view_3d
 
-        title = (f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s['seed']}, "
-                 f"alpha {s['alpha']}, {'complete' if s['mission_complete'] else 'incomplete'} "
-                 f"at {s['completion_time_s'] or s['cycles'] * sc.timing.cycle_s:.1f} s")
+        title = (
+            f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s['seed']}, "
+            f"alpha {s['alpha']}, {'complete' if s['mission_complete'] else 'incomplete'} "
+            f"at {s['completion_time_s'] or s['cycles'] * sc.timing.cycle_s:.1f} s"
+        )
         top_view(sc, res.log, res.snapshots[-1], out / "top_view.png", title)
         view_3d(sc, res.log, out / "view_3d.png", title)
     stages = ", ".join(f"{st['name']} {st['reached_at_s']} s" for st in s["stages"])
-    status = "[green]mission complete[/]" if s["mission_complete"] else "[red]mission NOT complete[/]"
+    status = (
+        "[green]mission complete[/]" if s["mission_complete"] else "[red]mission NOT complete[/]"
+    )
     console.print(
         f"{status} in {s['completion_time_s']} s ({stages}); collisions {s['collisions']}, "
         f"min separation {s['min_separation_m']} m, safety actions {s['safety_actions']}, "
@@ -156,7 +177,9 @@ def _register_optional_commands() -> None:
 
 @app.command()
 def bench(
-    quick: Annotated[bool, typer.Option(help="small sizes and short runs (about 2 minutes)")] = False,
+    quick: Annotated[
+        bool, typer.Option(help="small sizes and short runs (about 2 minutes)")
+    ] = False,
     out: Annotated[Path | None, typer.Option(help="write the results as JSON here")] = None,
 ) -> None:
     """Benchmark the compiled kernels, the planner and start-up (see the README)."""

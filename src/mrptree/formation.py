@@ -164,7 +164,9 @@ def build_formation(
         hi = np.array([sx - margin, sy - margin])
         weights = ((0, 2, float(nA + nG)),)
     else:
-        raise ValueError(f"formation mode {mode!r} needs one moving group (got {nA} UAVs, {nG} UGVs)")
+        raise ValueError(
+            f"formation mode {mode!r} needs one moving group (got {nA} UAVs, {nG} UGVs)"
+        )
     yawA = np.concatenate([np.full(g[0], g[4]) for g in uav_groups]) if nA else np.zeros(0)
     return Formation(
         dim=D,

@@ -36,8 +36,12 @@ import numpy as np
 TIMING_KEYS = ("mean_cycle_ms", "max_cycle_ms", "wall_time_s", "mean_expand_ms", "mean_plan_ms")
 
 
-def save_run(out_dir: Path, summary: dict[str, Any], log: dict[str, np.ndarray],
-             snapshots: list[dict[str, Any]]) -> tuple[Path, Path]:
+def save_run(
+    out_dir: Path,
+    summary: dict[str, Any],
+    log: dict[str, np.ndarray],
+    snapshots: list[dict[str, Any]],
+) -> tuple[Path, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     arrays = dict(log)
     meta = {"scenario": summary.get("scenario"), "snapshots": []}
@@ -60,8 +64,14 @@ def load_run(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
     meta = json.loads(str(data.pop("meta")))
     snaps = []
     for i, m in enumerate(meta["snapshots"]):
-        snaps.append({**m, "centres": data.pop(f"snap{i}_centres"),
-                      "parents": data.pop(f"snap{i}_parents"), "path": data.pop(f"snap{i}_path")})
+        snaps.append(
+            {
+                **m,
+                "centres": data.pop(f"snap{i}_centres"),
+                "parents": data.pop(f"snap{i}_parents"),
+                "path": data.pop(f"snap{i}_path"),
+            }
+        )
     return data, snaps
 
 

@@ -252,25 +252,41 @@ class Scenario(_Strict):
             loc = f"robots[{i}]"
             g = groups.get(r.group)
             if g is None:
-                errs.append((f"{loc}.group", f"unknown group {r.group!r}; allowed: {sorted(groups)}"))
+                errs.append(
+                    (f"{loc}.group", f"unknown group {r.group!r}; allowed: {sorted(groups)}")
+                )
             elif g.type != r.type:
-                errs.append((f"{loc}.group", f"group {g.name!r} is for {g.type}s, robot is a {r.type}"))
+                errs.append(
+                    (f"{loc}.group", f"group {g.name!r} is for {g.type}s, robot is a {r.type}")
+                )
             p = np.asarray(r.start, dtype=float)
             rad = self.robot_params(i).radius_m
             if not bool(world.in_bounds(p, rad)):
                 errs.append(
-                    (f"{loc}.start", f"{list(r.start)} is outside the workspace "
-                     f"(0..{list(self.workspace.size_m)[: len(p)]} m, radius {rad} m)")
+                    (
+                        f"{loc}.start",
+                        f"{list(r.start)} is outside the workspace "
+                        f"(0..{list(self.workspace.size_m)[: len(p)]} m, radius {rad} m)",
+                    )
                 )
             elif bool(world.in_obstacle(p, rad)):
-                errs.append((f"{loc}.start", f"{list(r.start)} is inside an obstacle (radius {rad} m)"))
-            for key, cls_ in (("model", self.model_class(r.type)), ("controller", self.ctrl_class(r.type))):
+                errs.append(
+                    (f"{loc}.start", f"{list(r.start)} is inside an obstacle (radius {rad} m)")
+                )
+            for key, cls_ in (
+                ("model", self.model_class(r.type)),
+                ("controller", self.ctrl_class(r.type)),
+            ):
                 names = {f.name for f in dc_fields(cls_) if not f.name.startswith("_")}
                 for k, v in getattr(r, key).items():
                     if k not in names:
-                        errs.append((f"{loc}.{key}.{k}", f"unknown parameter; allowed: {sorted(names)}"))
+                        errs.append(
+                            (f"{loc}.{key}.{k}", f"unknown parameter; allowed: {sorted(names)}")
+                        )
                     elif not _finite_number(v):
-                        errs.append((f"{loc}.{key}.{k}", "must be a finite number (or list of numbers)"))
+                        errs.append(
+                            (f"{loc}.{key}.{k}", "must be a finite number (or list of numbers)")
+                        )
         # overlapping starts: same-type pairs closer than rho, or any bodies overlapping
         for i, a in enumerate(self.robots):
             for j in range(i + 1, len(self.robots)):
@@ -281,8 +297,11 @@ class Scenario(_Strict):
                     rho = self.rho(a.type)
                     if d < rho:
                         errs.append(
-                            (f"robots[{j}].start", f"overlaps robot {a.name!r}: {d:.2f} m apart, "
-                             f"minimum separation is {rho} m")
+                            (
+                                f"robots[{j}].start",
+                                f"overlaps robot {a.name!r}: {d:.2f} m apart, "
+                                f"minimum separation is {rho} m",
+                            )
                         )
                 elif self.constraints.pairs == "all":
                     d = float(np.linalg.norm(pa - pb))
@@ -293,20 +312,28 @@ class Scenario(_Strict):
             loc = f"mission.stages[{i}]"
             for gname in s.groups:
                 if gname not in groups:
-                    errs.append((f"{loc}.groups", f"unknown group {gname!r}; allowed: {sorted(groups)}"))
+                    errs.append(
+                        (f"{loc}.groups", f"unknown group {gname!r}; allowed: {sorted(groups)}")
+                    )
             cx, cy = s.goal.center_m
             r = s.goal.radius_m
             if not (0 <= cx <= sx and 0 <= cy <= sy):
-                errs.append((f"{loc}.goal.center_m", f"{[cx, cy]} is outside the workspace 0..{[sx, sy]} m"))
+                errs.append(
+                    (f"{loc}.goal.center_m", f"{[cx, cy]} is outside the workspace 0..{[sx, sy]} m")
+                )
             if s.formation == "air-ground":
                 for gname in s.groups:
                     g = groups.get(gname)
                     if g is not None and g.type == "uav" and g.altitude_m is None:
-                        errs.append((f"groups[{gname}].altitude_m", "needed by air-ground formation"))
+                        errs.append(
+                            (f"groups[{gname}].altitude_m", "needed by air-ground formation")
+                        )
             if s.sample_altitude_m is not None:
                 lo, hi = s.sample_altitude_m
                 if not lo < hi <= self.workspace.size_m[2]:
-                    errs.append((f"{loc}.sample_altitude_m", "needs low < high <= workspace height"))
+                    errs.append(
+                        (f"{loc}.sample_altitude_m", "needs low < high <= workspace height")
+                    )
             del r
         return errs
 
@@ -359,7 +386,8 @@ class Scenario(_Strict):
             f"wind {list(noise['wind_m_s'])} m/s); cycle {self.timing.cycle_s} s, "
             f"control step {self.timing.control_dt_s} s; seed {self.seed}\n"
             f"  planner: {self.planner.samples_per_cycle} samples/cycle, horizon "
-            f"{self.planner.horizon_s} s, alpha {self.planner.alpha}, sampler {self.planner.sampler}"
+            f"{self.planner.horizon_s} s, alpha {self.planner.alpha}, "
+            f"sampler {self.planner.sampler}"
         )
 
 
@@ -403,7 +431,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     try:
         sc = Scenario.model_validate(data)
     except ValidationError as e:
-        lines = [f"  {_format_loc(tuple(err['loc']))}: {_describe_error(dict(err))}" for err in e.errors()]
+        lines = [
+            f"  {_format_loc(tuple(err['loc']))}: {_describe_error(dict(err))}"
+            for err in e.errors()
+        ]
         raise ScenarioError(f"{source}: invalid scenario\n" + "\n".join(lines)) from None
     errs = sc.semantic_errors()
     if errs:
@@ -477,7 +508,7 @@ def _load_yaml(text: str, path: Path) -> dict[str, Any]:
         list("-+0123456789."),
     )
     try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - SafeLoader subclass
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{path}: not valid YAML ({e})") from None
     return data  # type: ignore[no-any-return]

@@ -169,8 +169,15 @@ def _slots_free(world: World, pts: np.ndarray, radius: float) -> bool:
     return bool(np.all(world.is_free(pts, radius))) if pts.size else True
 
 
-def _fits(world: World, base: np.ndarray, site: np.ndarray, uav_rings: list[Ring],
-          ugv_rings: list[Ring], need_uav: float, need_ugv: float) -> bool:
+def _fits(
+    world: World,
+    base: np.ndarray,
+    site: np.ndarray,
+    uav_rings: list[Ring],
+    ugv_rings: list[Ring],
+    need_uav: float,
+    need_ugv: float,
+) -> bool:
     """Every formation slot the mission starts or ends in is clear (with ``need_*``)."""
     offA = ring_offsets(uav_rings)
     offG = ring_offsets(ugv_rings)
@@ -222,8 +229,12 @@ def _sar_world(scale: float) -> tuple[World, list[dict[str, Any]]]:
     size_xy, layout, _, _ = sar_layout()
     obs = []
     for lo, hi in layout:
-        obs.append({"min_m": [lo[0] * scale, lo[1] * scale, lo[2]],
-                    "max_m": [hi[0] * scale, hi[1] * scale, hi[2]]})
+        obs.append(
+            {
+                "min_m": [lo[0] * scale, lo[1] * scale, lo[2]],
+                "max_m": [hi[0] * scale, hi[1] * scale, hi[2]],
+            }
+        )
     arr = np.array([[*o["min_m"], *o["max_m"]] for o in obs]).reshape(-1, 6)
     size = (size_xy[0] * scale, size_xy[1] * scale, WORKSPACE_HEIGHT_M)
     return World(size_m=size, obstacles=arr), obs
@@ -342,12 +353,28 @@ def team_scenario(
     uav_groups = [f"air{k}" for k in range(len(uav_rings))]
     ugv_groups = [f"ground{k}" for k in range(len(ugv_rings))]
     for gname, ring in zip(uav_groups, uav_rings, strict=True):
-        groups.append({"name": gname, "type": "uav", "radius_m": _round(ring.radius_m),
-                       "phase_rad": _round(ring.phase_rad), "speed_m_s": 1.5, "gain_1_s": 1.0,
-                       "altitude_m": UAV_FORMATION_ALTITUDE_M})
+        groups.append(
+            {
+                "name": gname,
+                "type": "uav",
+                "radius_m": _round(ring.radius_m),
+                "phase_rad": _round(ring.phase_rad),
+                "speed_m_s": 1.5,
+                "gain_1_s": 1.0,
+                "altitude_m": UAV_FORMATION_ALTITUDE_M,
+            }
+        )
     for gname, ring in zip(ugv_groups, ugv_rings, strict=True):
-        groups.append({"name": gname, "type": "ugv", "radius_m": _round(ring.radius_m),
-                       "phase_rad": _round(ring.phase_rad), "speed_m_s": 0.8, "gain_1_s": 1.0})
+        groups.append(
+            {
+                "name": gname,
+                "type": "ugv",
+                "radius_m": _round(ring.radius_m),
+                "phase_rad": _round(ring.phase_rad),
+                "speed_m_s": 0.8,
+                "gain_1_s": 1.0,
+            }
+        )
     # starts from the rounded ring parameters, so they equal the formation slots
     rounded_uav = [Ring(g.count, _round(g.radius_m), _round(g.phase_rad)) for g in uav_rings]
     rounded_ugv = [Ring(g.count, _round(g.radius_m), _round(g.phase_rad)) for g in ugv_rings]
@@ -356,24 +383,44 @@ def team_scenario(
     i = 0
     for gname, ring in zip(uav_groups, uav_rings, strict=True):
         for _ in range(ring.count):
-            robots.append({"name": f"uav{i}", "type": "uav", "group": gname,
-                           "start": [float(posA[i, 0]), float(posA[i, 1]), UAV_START_ALTITUDE_M]})
+            robots.append(
+                {
+                    "name": f"uav{i}",
+                    "type": "uav",
+                    "group": gname,
+                    "start": [float(posA[i, 0]), float(posA[i, 1]), UAV_START_ALTITUDE_M],
+                }
+            )
             i += 1
     j = 0
     for gname, ring in zip(ugv_groups, ugv_rings, strict=True):
         for _ in range(ring.count):
-            robots.append({"name": f"ugv{j}", "type": "ugv", "group": gname,
-                           "start": [float(posG[j, 0]), float(posG[j, 1])],
-                           "yaw_rad": _round(yaw_ugv)})
+            robots.append(
+                {
+                    "name": f"ugv{j}",
+                    "type": "ugv",
+                    "group": gname,
+                    "start": [float(posG[j, 0]), float(posG[j, 1])],
+                    "yaw_rad": _round(yaw_ugv),
+                }
+            )
             j += 1
     goal_uav = max(5.0, outer_radius(uav_rings) + GOAL_EXTRA_M)
     goal_all = max(5.0, r_out + GOAL_EXTRA_M)
     name = name or f"team{n_robots}_{world}" + ("" if mission == "search-rescue" else "_rescue")
-    search = {"name": "search", "groups": uav_groups, "formation": "separate",
-              "sample_altitude_m": list(SAMPLE_ALTITUDE_M),
-              "goal": {"center_m": [float(site[0]), float(site[1])], "radius_m": goal_uav}}
-    rescue = {"name": "rescue", "groups": uav_groups + ugv_groups, "formation": "air-ground",
-              "goal": {"center_m": [float(base[0]), float(base[1])], "radius_m": goal_all}}
+    search = {
+        "name": "search",
+        "groups": uav_groups,
+        "formation": "separate",
+        "sample_altitude_m": list(SAMPLE_ALTITUDE_M),
+        "goal": {"center_m": [float(site[0]), float(site[1])], "radius_m": goal_uav},
+    }
+    rescue = {
+        "name": "rescue",
+        "groups": uav_groups + ugv_groups,
+        "formation": "air-ground",
+        "goal": {"center_m": [float(base[0]), float(base[1])], "radius_m": goal_all},
+    }
     stages = [search, rescue] if mission == "search-rescue" else [rescue]
     data: dict[str, Any] = {
         "name": name,
@@ -398,8 +445,11 @@ def team_scenario(
             "heuristic": heuristic,
             "lazy_check_s": 1.0,
         },
-        "constraints": {"uav_rho_m": cons.uav_rho_m, "ugv_rho_m": cons.ugv_rho_m,
-                        "pairs": "same-type"},
+        "constraints": {
+            "uav_rho_m": cons.uav_rho_m,
+            "ugv_rho_m": cons.ugv_rho_m,
+            "pairs": "same-type",
+        },
         "groups": groups,
         "robots": robots,
         "mission": {"stages": stages},

@@ -35,8 +35,14 @@ class EuclideanHeuristic:
 
 
 class GeodesicHeuristic(EuclideanHeuristic):
-    def __init__(self, formation: Formation, tm: tuple, goal_c: np.ndarray, goal_r: float,
-                 resolution_m: float = 0.5) -> None:
+    def __init__(
+        self,
+        formation: Formation,
+        tm: tuple,
+        goal_c: np.ndarray,
+        goal_r: float,
+        resolution_m: float = 0.5,
+    ) -> None:
         super().__init__(goal_c, goal_r)
         f = formation
         self.res = float(resolution_m)
@@ -71,7 +77,9 @@ class GeodesicHeuristic(EuclideanHeuristic):
         c = np.concatenate(cols)
         g = scipy.sparse.coo_matrix((np.concatenate(w), (r, c)), shape=(nx * ny, nx * ny)).tocsr()
         X, Y = np.meshgrid(xs, ys, indexing="ij")
-        in_goal = (np.hypot(X - self.goal_c[0], Y - self.goal_c[1]) <= max(self.goal_r, self.res)) & free
+        in_goal = (
+            np.hypot(X - self.goal_c[0], Y - self.goal_c[1]) <= max(self.goal_r, self.res)
+        ) & free
         src = idx[in_goal]
         if src.size == 0:
             dist = np.full(nx * ny, np.inf)
@@ -82,8 +90,18 @@ class GeodesicHeuristic(EuclideanHeuristic):
     def __call__(self, C: np.ndarray) -> np.ndarray:
         C = np.ascontiguousarray(np.atleast_2d(C), dtype=np.float64)
         out = np.empty(C.shape[0])
-        _geodesic_cost(C, self.dist, self.origin[0], self.origin[1], self.res, self.goal_c[0],
-                       self.goal_c[1], self.goal_r, UNREACHABLE_COST, out)
+        _geodesic_cost(
+            C,
+            self.dist,
+            self.origin[0],
+            self.origin[1],
+            self.res,
+            self.goal_c[0],
+            self.goal_c[1],
+            self.goal_r,
+            UNREACHABLE_COST,
+            out,
+        )
         return out
 
 

@@ -154,7 +154,9 @@ def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compile
         out[i] = _first_floor(cur[i], -margin + HARD_CLEARANCE_M, tol)
     for q in range(3):
         rho = tm[10][q] - pm
-        out[nA + nG + q] = _first_floor(cur[nA + nG + q], -pm - (1.0 - HARD_PAIR_FRACTION) * rho, tol)
+        out[nA + nG + q] = _first_floor(
+            cur[nA + nG + q], -pm - (1.0 - HARD_PAIR_FRACTION) * rho, tol
+        )
     rcur = np.empty(nA + nG)
     ref_slack(refA, refG, tm, rcur)
     for i in range(nA + nG):
@@ -332,8 +334,27 @@ def safe_stop(x0, floor0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def expand_segment(
-    c0, h0, x0, f0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain, vmax, eps,
-    out_c, out_h, out_x, out_f,
+    c0,
+    h0,
+    x0,
+    f0,
+    s,
+    goal_c,
+    goal_r,
+    SA,
+    bA,
+    yawA,
+    SG,
+    bG,
+    tm,
+    n_max,
+    gain,
+    vmax,
+    eps,
+    out_c,
+    out_h,
+    out_x,
+    out_f,
 ):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
 
@@ -365,7 +386,7 @@ def expand_segment(
     rfloor = floor[nS:]
     rcur = np.empty(nA + nG)
     count = 0
-    for j in range(n_max):
+    for _ in range(n_max):
         dist = 0.0
         for d in range(D):
             dist += (s[d] - c[d]) ** 2

@@ -31,7 +31,6 @@ import math
 import numpy as np
 
 
-
 # -- transcendental helpers ---------------------------------------------------------------
 def _atan2(y: np.ndarray, x: np.ndarray, exact: bool) -> np.ndarray:
     if not exact:
@@ -66,8 +65,9 @@ def ufuncs_match_libm(n: int = 4096, seed: int = 0) -> dict[str, bool]:
 
 
 # -- quadrotor ------------------------------------------------------------------------------
-def quad_control_np(x: np.ndarray, ref: np.ndarray, K: np.ndarray, C: np.ndarray,
-                    exact: bool = True) -> np.ndarray:
+def quad_control_np(
+    x: np.ndarray, ref: np.ndarray, K: np.ndarray, C: np.ndarray, exact: bool = True
+) -> np.ndarray:
     """:func:`mrptree.control.quadrotor.quad_control` for every UAV.
 
     Parameters
@@ -188,8 +188,9 @@ def quad_rhs_np(x: np.ndarray, u: np.ndarray, wind: np.ndarray, P: np.ndarray) -
     return out
 
 
-def quad_rk4_np(x: np.ndarray, u: np.ndarray, wind: np.ndarray, P: np.ndarray,
-                dt: float) -> np.ndarray:
+def quad_rk4_np(
+    x: np.ndarray, u: np.ndarray, wind: np.ndarray, P: np.ndarray, dt: float
+) -> np.ndarray:
     """:func:`mrptree.models.quadrotor.quad_rk4` for every UAV (input held over ``dt``)."""
     k1 = quad_rhs_np(x, u, wind, P)
     k2 = quad_rhs_np(x + 0.5 * dt * k1, u, wind, P)
@@ -199,8 +200,9 @@ def quad_rk4_np(x: np.ndarray, u: np.ndarray, wind: np.ndarray, P: np.ndarray,
 
 
 # -- car ------------------------------------------------------------------------------------
-def car_control_np(x: np.ndarray, ref: np.ndarray, P: np.ndarray, C: np.ndarray,
-                   exact: bool = True) -> np.ndarray:
+def car_control_np(
+    x: np.ndarray, ref: np.ndarray, P: np.ndarray, C: np.ndarray, exact: bool = True
+) -> np.ndarray:
     """:func:`mrptree.control.car.car_control` for every UGV.
 
     ``x`` (nG, 5), ``ref`` (nG, 3), ``P`` (nG, 7) car parameters, ``C`` (nG, 6) packed
@@ -258,8 +260,7 @@ def car_rhs_np(x: np.ndarray, u: np.ndarray, w: np.ndarray, P: np.ndarray) -> np
     return out
 
 
-def car_rk4_np(x: np.ndarray, u: np.ndarray, w: np.ndarray, P: np.ndarray,
-               dt: float) -> np.ndarray:
+def car_rk4_np(x: np.ndarray, u: np.ndarray, w: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
     """:func:`mrptree.models.car.car_rk4` for every UGV."""
     k1 = car_rhs_np(x, u, w, P)
     k2 = car_rhs_np(x + 0.5 * dt * k1, u, w, P)
@@ -272,8 +273,15 @@ def car_rk4_np(x: np.ndarray, u: np.ndarray, w: np.ndarray, P: np.ndarray,
 _NO_FORCE = np.zeros(2)
 
 
-def team_step(xA: np.ndarray, xG: np.ndarray, refA: np.ndarray, refG: np.ndarray, tm: tuple,
-              wind: np.ndarray, exact: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def team_step(
+    xA: np.ndarray,
+    xG: np.ndarray,
+    refA: np.ndarray,
+    refG: np.ndarray,
+    tm: tuple,
+    wind: np.ndarray,
+    exact: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """One integration step (``control_dt``) of every robot: u = K(r, x), then RK4.
 
     ``xA`` (nA, 12), ``xG`` (nG, 5), ``refA`` (nA, 4), ``refG`` (nG, 3); ``tm`` is the
@@ -302,8 +310,16 @@ def join_state(xA: np.ndarray, xG: np.ndarray) -> np.ndarray:
     return np.concatenate([xA.reshape(-1), xG.reshape(-1)])
 
 
-def team_cycle_np(x: np.ndarray, refA: np.ndarray, refG: np.ndarray, nA: int, nG: int,
-                  tm: tuple, wind: np.ndarray, exact: bool = True) -> np.ndarray:
+def team_cycle_np(
+    x: np.ndarray,
+    refA: np.ndarray,
+    refG: np.ndarray,
+    nA: int,
+    nG: int,
+    tm: tuple,
+    wind: np.ndarray,
+    exact: bool = True,
+) -> np.ndarray:
     """``team_cycle(..., check=False, ...)`` in NumPy: one planner cycle, flat state in/out."""
     xA, xG = split_state(x, nA, nG)
     for _ in range(int(tm[10][5])):
@@ -311,8 +327,16 @@ def team_cycle_np(x: np.ndarray, refA: np.ndarray, refG: np.ndarray, nA: int, nG
     return join_state(xA, xG)
 
 
-def team_rollout_np(x: np.ndarray, refsA: np.ndarray, refsG: np.ndarray, nA: int, nG: int,
-                    tm: tuple, wind: np.ndarray, exact: bool = True) -> np.ndarray:
+def team_rollout_np(
+    x: np.ndarray,
+    refsA: np.ndarray,
+    refsG: np.ndarray,
+    nA: int,
+    nG: int,
+    tm: tuple,
+    wind: np.ndarray,
+    exact: bool = True,
+) -> np.ndarray:
     """Cycles with references ``refsA`` (L, nA, 4), ``refsG`` (L, nG, 3): states (L, nx)."""
     L = refsA.shape[0]
     xA, xG = split_state(x, nA, nG)

@@ -69,9 +69,13 @@ def _best_node(hgoal, ticks, keys, alive, n, root, time_weight):  # pragma: no c
         if not alive[i] or i == root:
             continue
         f = hgoal[i] + time_weight * (ticks[i] - t0)
-        if best < 0 or f < bestf or (
-            f == bestf
-            and (ticks[i] < ticks[best] or (ticks[i] == ticks[best] and keys[i] < keys[best]))
+        if (
+            best < 0
+            or f < bestf
+            or (
+                f == bestf
+                and (ticks[i] < ticks[best] or (ticks[i] == ticks[best] and keys[i] < keys[best]))
+            )
         ):
             best = i
             bestf = f
@@ -93,8 +97,9 @@ def _keep_subtree(parent, alive, n, root):  # pragma: no cover - compiled
 class Tree:
     """Struct-of-arrays tree for one mission stage (fixed D and team-state size)."""
 
-    def __init__(self, dim: int, nx: int, groups, capacity: int = 1024, max_nodes: int = 50000,
-                 nf: int = 0):
+    def __init__(
+        self, dim: int, nx: int, groups, capacity: int = 1024, max_nodes: int = 50000, nf: int = 0
+    ):
         self.dim = int(dim)
         self.nx = int(nx)
         self.nf = int(nf)
@@ -117,8 +122,9 @@ class Tree:
         self.n_alive = 0
         self.root = -1
         self._xor = np.uint64(0)
-        self.index = NearestIndex(self.dim, [(int(a), int(b), float(w)) for a, b, w in self.groups],
-                                  capacity=cap)
+        self.index = NearestIndex(
+            self.dim, [(int(a), int(b), float(w)) for a, b, w in self.groups], capacity=cap
+        )
 
     # -- storage --------------------------------------------------------------------------
     def _grow(self, need: int) -> None:
@@ -126,8 +132,20 @@ class Tree:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("C", "H", "X", "F", "parent", "tick", "k", "key", "cost", "hgoal", "alive",
-                     "hash"):
+        for name in (
+            "C",
+            "H",
+            "X",
+            "F",
+            "parent",
+            "tick",
+            "k",
+            "key",
+            "cost",
+            "hgoal",
+            "alive",
+            "hash",
+        ):
             old = getattr(self, name)
             arr = np.zeros((new, *old.shape[1:]), dtype=old.dtype)
             arr[:cap] = old
@@ -176,8 +194,14 @@ class Tree:
         pkeys[0] = self.key[parent] if parent >= 0 else -1
         pkeys[1:] = keys[:-1]
         hashes = np.empty(m, dtype=np.uint64)
-        hash_nodes(np.ascontiguousarray(C), np.ascontiguousarray(H), np.ascontiguousarray(X),
-                   keys, pkeys, hashes)
+        hash_nodes(
+            np.ascontiguousarray(C),
+            np.ascontiguousarray(H),
+            np.ascontiguousarray(X),
+            keys,
+            pkeys,
+            hashes,
+        )
         self.hash[s] = hashes
         self._xor ^= np.bitwise_xor.reduce(hashes)
         self.index.insert_many(s, np.ascontiguousarray(C, dtype=np.float64), keys)
@@ -261,8 +285,9 @@ class Tree:
         self.root = int(remap[self.root])
         self.n = int(idx.size)
         self.index.clear()
-        self.index.insert_many(np.arange(self.n), np.ascontiguousarray(self.C[: self.n]),
-                               self.key[: self.n].copy())
+        self.index.insert_many(
+            np.arange(self.n), np.ascontiguousarray(self.C[: self.n]), self.key[: self.n].copy()
+        )
 
     def nearest(self, q: np.ndarray) -> int:
         """Alive node minimising Eq. 20 to ``q``; exact ties go to the smallest key.
@@ -274,7 +299,9 @@ class Tree:
 
     def nearest_scan(self, q: np.ndarray) -> int:
         """Reference brute-force scan (compiled) of :meth:`nearest`, for tests."""
-        return int(_nearest_scan(self.C, self.alive, self.key, self.n, np.asarray(q, float), self.groups))
+        return int(
+            _nearest_scan(self.C, self.alive, self.key, self.n, np.asarray(q, float), self.groups)
+        )
 
     def best_node(self, time_weight: float = 0.0) -> int:
         """Non-root node minimising ``cost-to-go + time_weight * ticks from the root``.
@@ -285,8 +312,11 @@ class Tree:
         most promising branch rather than stop. Returns the root when it has no
         descendants (the path is then empty). Ties: earliest tick, then smallest key.
         """
-        b = int(_best_node(self.hgoal, self.tick, self.key, self.alive, self.n, self.root,
-                           float(time_weight)))
+        b = int(
+            _best_node(
+                self.hgoal, self.tick, self.key, self.alive, self.n, self.root, float(time_weight)
+            )
+        )
         return self.root if b < 0 else b
 
     def path_to(self, node: int) -> list[int]:

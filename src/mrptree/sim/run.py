@@ -76,11 +76,15 @@ class MissionRunner:
         self.seed = scenario.seed
         self.noise = noise or scenario.noise.resolved()
         self.cycle_s = scenario.timing.cycle_s
-        self.max_ticks = int(round((max_duration_s or scenario.timing.max_duration_s) / self.cycle_s))
+        self.max_ticks = int(
+            round((max_duration_s or scenario.timing.max_duration_s) / self.cycle_s)
+        )
         if planners not in ("per-robot", "shared"):
             raise ValueError("planners must be 'per-robot' or 'shared'")
         if planners == "shared" and (loss > 0 or delay_s > 0 or reorder):
-            raise ValueError("the shared planner shortcut assumes a perfect network (no loss/delay)")
+            raise ValueError(
+                "the shared planner shortcut assumes a perfect network (no loss/delay)"
+            )
         self.planners = planners
         team = self.team
         budgets = budgets or {}
@@ -95,8 +99,11 @@ class MissionRunner:
         self.team_id = scenario.name[:32]
         self.key = key
         self.bus = MemoryBus(loss=loss, delay_s=delay_s, reorder=reorder, seed=self.seed + 1)
-        self.endpoints = [self.bus.endpoint(team.order[t]) for t in range(len(self.agents))] \
-            if planners == "per-robot" else []
+        self.endpoints = (
+            [self.bus.endpoint(team.order[t]) for t in range(len(self.agents))]
+            if planners == "per-robot"
+            else []
+        )
         self.guards = [
             MessageGuard(self.team_id, key, team.state_sizes, team.order[t])
             for t in range(len(self.endpoints))
@@ -133,8 +140,13 @@ class MissionRunner:
         self.bus.advance(now)
         for t, (agent, ep) in enumerate(zip(self.agents, self.endpoints, strict=True)):
             msg = TeamMessage(
-                team_id=self.team_id, robot_id=team.order[t], tick=tick, k=agent.k,
-                state=meas[t], fingerprint=agent.committed_fp, send_time=now,
+                team_id=self.team_id,
+                robot_id=team.order[t],
+                tick=tick,
+                k=agent.k,
+                state=meas[t],
+                fingerprint=agent.committed_fp,
+                send_time=now,
             )
             data = encode(msg, self.key)
             self.messages += 1
@@ -142,7 +154,9 @@ class MissionRunner:
             ep.publish(data)
         self.bus.advance(now)
         results = []
-        for t, (agent, ep, guard) in enumerate(zip(self.agents, self.endpoints, self.guards, strict=True)):
+        for t, (agent, ep, guard) in enumerate(
+            zip(self.agents, self.endpoints, self.guards, strict=True)
+        ):
             team_meas: list[np.ndarray | None] = [None] * team.n
             team_meas[t] = meas[t]
             ks = []
@@ -176,9 +190,25 @@ class MissionRunner:
         goal_c = np.asarray(last.goal.center_m)
         goal_r = last.goal.radius_m
         T = self.max_ticks
-        logs: dict[str, list] = {k: [] for k in (
-            "t", "true_uav", "true_ugv", "meas_uav", "meas_ugv", "ref_uav", "ref_ugv",
-            "pred_uav", "pred_ugv", "stage", "safety", "tree_nodes", "k_team", "cycle_ms")}
+        logs: dict[str, list] = {
+            k: []
+            for k in (
+                "t",
+                "true_uav",
+                "true_ugv",
+                "meas_uav",
+                "meas_ugv",
+                "ref_uav",
+                "ref_ugv",
+                "pred_uav",
+                "pred_ugv",
+                "stage",
+                "safety",
+                "tree_nodes",
+                "k_team",
+                "cycle_ms",
+            )
+        }
         snapshots: list[dict[str, Any]] = []
         pred_err: list[float] = []
         pred_err_true: list[float] = []
@@ -209,9 +239,11 @@ class MissionRunner:
                         refG[t - nA] = r.refG[t - nA]
             r0 = results[0]
             if r0.stage != last_stage:
-                self._snap(snapshots, lead, tick, f"{sc.mission.stages[r0.stage].name} begins", None)
+                self._snap(
+                    snapshots, lead, tick, f"{sc.mission.stages[r0.stage].name} begins", None
+                )
                 last_stage = r0.stage
-            for i_st, tr in lead.tree_reached.items():
+            for i_st in lead.tree_reached:
                 lbl = f"tree reaches goal of {sc.mission.stages[i_st].name}"
                 if not any(s["label"] == lbl for s in snapshots):
                     self._snap(snapshots, lead, tick, lbl, None)
@@ -257,8 +289,13 @@ class MissionRunner:
             if progress is not None:
                 progress(tick + 1, T)
         wall = time.perf_counter() - t_wall
-        self._snap(snapshots, lead, len(logs["t"]) - 1,
-                   "mission complete" if complete_tick is not None else "end of run", None)
+        self._snap(
+            snapshots,
+            lead,
+            len(logs["t"]) - 1,
+            "mission complete" if complete_tick is not None else "end of run",
+            None,
+        )
         log = {k: np.asarray(v) for k, v in logs.items()}
         summary = self._summary(log, complete_tick, pred_err, pred_err_true, track_err, wall)
         return RunResult(summary=summary, log=log, snapshots=snapshots, agents=self.agents)
@@ -266,27 +303,40 @@ class MissionRunner:
     def _snap(self, snaps: list, agent: Agent, tick: int, label: str, _unused: Any) -> None:
         tree = agent.tree
         snap = tree.snapshot()
-        best = tree.best_node(agent.team.scenario.planner.path_time_weight
-                              * agent.stage.formation.speed * agent.cycle_s)
+        best = tree.best_node(
+            agent.team.scenario.planner.path_time_weight
+            * agent.stage.formation.speed
+            * agent.cycle_s
+        )
         path = tree.path_to(best) if best >= 0 else []
-        snaps.append({
-            "tick": int(tick), "t_s": tick * self.cycle_s, "label": label, "stage": agent.stage_index,
-            "centres": snap["centres"], "parents": snap["parents"],
-            "path": tree.C[path].copy() if path else np.zeros((0, tree.dim)),
-        })
+        snaps.append(
+            {
+                "tick": int(tick),
+                "t_s": tick * self.cycle_s,
+                "label": label,
+                "stage": agent.stage_index,
+                "centres": snap["centres"],
+                "parents": snap["parents"],
+                "path": tree.C[path].copy() if path else np.zeros((0, tree.dim)),
+            }
+        )
 
-    def _summary(self, log, complete_tick, pred_err, pred_err_true, track_err, wall) -> dict[str, Any]:
+    def _summary(
+        self, log, complete_tick, pred_err, pred_err_true, track_err, wall
+    ) -> dict[str, Any]:
         sc = self.scenario
         lead = self.agents[0]
         stages = []
         for i, st in enumerate(sc.mission.stages):
             reached = lead.stage_reached.get(i)
             tr = lead.tree_reached.get(i)
-            stages.append({
-                "name": st.name,
-                "tree_reached_at_s": None if tr is None else round(tr * self.cycle_s, 3),
-                "reached_at_s": None if reached is None else round(reached * self.cycle_s, 3),
-            })
+            stages.append(
+                {
+                    "name": st.name,
+                    "tree_reached_at_s": None if tr is None else round(tr * self.cycle_s, 3),
+                    "reached_at_s": None if reached is None else round(reached * self.cycle_s, 3),
+                }
+            )
         sim = self.sim
         minsep = min(sim.min_sep_uav, sim.min_sep_ugv)
         mism = self.fp_mismatches
@@ -302,15 +352,28 @@ class MissionRunner:
             "alpha": lead.alpha,
             "noise_profile": sc.noise.profile,
             "mission_complete": complete_tick is not None,
-            "completion_time_s": None if complete_tick is None else round(complete_tick * self.cycle_s, 3),
+            "completion_time_s": None
+            if complete_tick is None
+            else round(complete_tick * self.cycle_s, 3),
             "stages": stages,
-            "collisions": {"obstacle": int(sim.obstacle_collisions), "inter_robot": int(sim.inter_robot_violations)},
-            "collision_unit": "control steps with at least one collision / G violation, on true states",
+            "collisions": {
+                "obstacle": int(sim.obstacle_collisions),
+                "inter_robot": int(sim.inter_robot_violations),
+            },
+            "collision_unit": (
+                "control steps with at least one collision / G violation, on true states"
+            ),
             "min_separation_m": None if math.isinf(minsep) else round(minsep, 4),
-            "min_separation_uav_m": None if math.isinf(sim.min_sep_uav) else round(sim.min_sep_uav, 4),
-            "min_separation_ugv_m": None if math.isinf(sim.min_sep_ugv) else round(sim.min_sep_ugv, 4),
+            "min_separation_uav_m": None
+            if math.isinf(sim.min_sep_uav)
+            else round(sim.min_sep_uav, 4),
+            "min_separation_ugv_m": None
+            if math.isinf(sim.min_sep_ugv)
+            else round(sim.min_sep_ugv, 4),
             "mean_prediction_error_m": round(float(np.mean(pred_err)), 5) if pred_err else None,
-            "mean_prediction_error_true_m": round(float(np.mean(pred_err_true)), 5) if pred_err_true else None,
+            "mean_prediction_error_true_m": round(float(np.mean(pred_err_true)), 5)
+            if pred_err_true
+            else None,
             "mean_tracking_error_m": round(float(np.mean(track_err)), 5) if track_err else None,
             "safety_actions": int(sum(a.safety_count for a in self.agents[:1])),
             "tree_nodes": int(lead.tree.n_alive),

@@ -44,8 +44,12 @@ def descent_path(h: GeodesicHeuristic, start: np.ndarray, max_steps: int = 10000
     return np.array(pts)
 
 
-def run_scripted(scenario: Scenario, seed: int | None = None, noise: dict[str, Any] | None = None,
-                 max_duration_s: float | None = None) -> dict[str, Any]:
+def run_scripted(
+    scenario: Scenario,
+    seed: int | None = None,
+    noise: dict[str, Any] | None = None,
+    max_duration_s: float | None = None,
+) -> dict[str, Any]:
     """Simulate the scripted first stage; returns summary, log and the path."""
     if seed is not None:
         scenario = scenario.model_copy(update={"seed": int(seed)})
@@ -69,13 +73,18 @@ def run_scripted(scenario: Scenario, seed: int | None = None, noise: dict[str, A
     hold = [Team.safety_reference(x) for x in x0]
     refA = np.array(hold[: team.nA]).reshape(team.nA, 4)
     refG = np.array(hold[team.nA :]).reshape(team.nG, 3)
-    log: dict[str, list] = {k: [] for k in ("t", "true_uav", "true_ugv", "meas_uav", "meas_ugv",
-                                             "ref_uav", "ref_ugv")}
+    log: dict[str, list] = {
+        k: [] for k in ("t", "true_uav", "true_ugv", "meas_uav", "meas_ugv", "ref_uav", "ref_ugv")
+    }
     track = []
     t0 = time.perf_counter()
     for k in range(T):
         s = min(k * cyc * f.speed, s_cum[-1])
-        i = int(np.clip(np.searchsorted(s_cum, s, side="right") - 1, 0, len(poly) - 2)) if len(poly) > 1 else 0
+        i = (
+            int(np.clip(np.searchsorted(s_cum, s, side="right") - 1, 0, len(poly) - 2))
+            if len(poly) > 1
+            else 0
+        )
         if len(poly) > 1:
             a = (s - s_cum[i]) / max(seglen[i], 1e-12)
             cxy = poly[i] + min(a, 1.0) * (poly[i + 1] - poly[i])
@@ -101,8 +110,11 @@ def run_scripted(scenario: Scenario, seed: int | None = None, noise: dict[str, A
         sim.run_cycle(refA, refG)
     arrays = {k: np.asarray(v) for k, v in log.items()}
     final = arrays["true_uav"][-1] if team.nA else arrays["true_ugv"][-1]
-    reached = bool(np.all(np.hypot(final[:, 0] - stage.goal_c[0], final[:, 1] - stage.goal_c[1])
-                          <= stage.goal_r))
+    reached = bool(
+        np.all(
+            np.hypot(final[:, 0] - stage.goal_c[0], final[:, 1] - stage.goal_c[1]) <= stage.goal_r
+        )
+    )
     minsep = min(sim.min_sep_uav, sim.min_sep_ugv)
     summary = {
         "scenario": scenario.name,
@@ -111,13 +123,22 @@ def run_scripted(scenario: Scenario, seed: int | None = None, noise: dict[str, A
         "path_length_m": round(float(s_cum[-1]), 3),
         "goal_reached": reached,
         "duration_s": round(T * cyc, 3),
-        "collisions": {"obstacle": int(sim.obstacle_collisions), "inter_robot": int(sim.inter_robot_violations)},
+        "collisions": {
+            "obstacle": int(sim.obstacle_collisions),
+            "inter_robot": int(sim.inter_robot_violations),
+        },
         "min_separation_m": None if not np.isfinite(minsep) else round(float(minsep), 4),
         "mean_tracking_error_m": round(float(np.mean(track)), 5) if track else None,
         "max_tracking_error_m": round(float(np.max(track)), 5) if track else None,
         "wall_time_s": round(time.perf_counter() - t0, 3),
     }
-    snap = {"tick": T - 1, "t_s": (T - 1) * cyc, "label": "scripted path", "stage": 0,
-            "centres": np.zeros((0, f.dim)), "parents": np.zeros(0, dtype=np.int64),
-            "path": poly}
+    snap = {
+        "tick": T - 1,
+        "t_s": (T - 1) * cyc,
+        "label": "scripted path",
+        "stage": 0,
+        "centres": np.zeros((0, f.dim)),
+        "parents": np.zeros(0, dtype=np.int64),
+        "path": poly,
+    }
     return {"summary": summary, "log": arrays, "snapshots": [snap]}

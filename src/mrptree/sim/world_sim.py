@@ -118,8 +118,11 @@ class WorldSim:
         self._radA = radA
         self._radG = radG
         w = team.world
-        self._world = (np.ascontiguousarray(w.obstacles), np.ascontiguousarray(w.ground_obstacles),
-                       np.ascontiguousarray(w.size))
+        self._world = (
+            np.ascontiguousarray(w.obstacles),
+            np.ascontiguousarray(w.ground_obstacles),
+            np.ascontiguousarray(w.size),
+        )
         self._rho = (sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m)
         self.mA = self.xA.copy()
         self.mG = self.xG.copy()
@@ -143,9 +146,12 @@ class WorldSim:
             dims = dims_uav if t < nA else dims_ugv
             for p in PURPOSES:
                 self._nz[p].append(self._gens[(t, p)].standard_normal((B, dims[p])))
-        self._nzA = {p: np.stack(v[:nA], axis=1) if nA else np.zeros((B, 0, 3)) for p, v in self._nz.items()}
+        self._nzA = {
+            p: np.stack(v[:nA], axis=1) if nA else np.zeros((B, 0, 3)) for p, v in self._nz.items()
+        }
         self._nzG = {
-            p: np.stack(v[nA:], axis=1) if self.team.nG else np.zeros((B, 0, 1)) for p, v in self._nz.items()
+            p: np.stack(v[nA:], axis=1) if self.team.nG else np.zeros((B, 0, 1))
+            for p, v in self._nz.items()
         }
         self._pos = 0
 
@@ -207,7 +213,9 @@ class WorldSim:
         w = self.team.world
         extra = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
         b3 = np.ascontiguousarray(np.vstack([w.obstacles, extra]))
-        b2 = np.ascontiguousarray(np.vstack([w.ground_obstacles, extra[extra[:, 2] < w.ground_clearance_m]]))
+        b2 = np.ascontiguousarray(
+            np.vstack([w.ground_obstacles, extra[extra[:, 2] < w.ground_clearance_m]])
+        )
         self._world = (b3, b2, self._world[2])
 
     # -- public ---------------------------------------------------------------------------
@@ -225,11 +233,25 @@ class WorldSim:
         refG = np.ascontiguousarray(refG, dtype=np.float64).reshape(self.team.nG, 3)
         b3, b2, size = self._world
         for _ in range(self.substeps):
-            _substep(self.xA, self.mA, refA, PA, KA, CA, self.wind, self.xG, self.mG, refG, PG, CG,
-                     self.dt)
+            _substep(
+                self.xA,
+                self.mA,
+                refA,
+                PA,
+                KA,
+                CA,
+                self.wind,
+                self.xG,
+                self.mG,
+                refG,
+                PG,
+                CG,
+                self.dt,
+            )
             self._filter()
-            hits, viol, da, dg = _collisions(self.xA, self.xG, self._radA, self._radG, b3, b2, size,
-                                             self._rho[0], self._rho[1])
+            hits, viol, da, dg = _collisions(
+                self.xA, self.xG, self._radA, self._radG, b3, b2, size, self._rho[0], self._rho[1]
+            )
             self.obstacle_collisions += int(hits > 0)
             self.inter_robot_violations += int(viol > 0)
             self.min_sep_uav = min(self.min_sep_uav, float(da))

@@ -8,13 +8,21 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.patches import Circle, Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.patches import Circle, Rectangle
 
 UAV_COLOR = "tab:red"
-UGV_COLORS = ["tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+UGV_COLORS = [
+    "tab:green",
+    "tab:purple",
+    "tab:orange",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+]
 BASE_COLOR = "tab:blue"
 SITE_COLOR = "tab:red"
 
@@ -26,14 +34,34 @@ def draw_world(ax, scenario: Any) -> None:
     for o in scenario.workspace.obstacles:
         (x0, y0, _z0), (x1, y1, z1) = o.min_m, o.max_m
         shade = 0.35 + 0.5 * (1 - z1 / sz)
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color=str(shade), ec="k", lw=0.6, zorder=1))
-        ax.text(0.5 * (x0 + x1), 0.5 * (y0 + y1), f"{z1:g} m", ha="center", va="center",
-                fontsize=6, color="w", zorder=2)
+        ax.add_patch(
+            Rectangle((x0, y0), x1 - x0, y1 - y0, color=str(shade), ec="k", lw=0.6, zorder=1)
+        )
+        ax.text(
+            0.5 * (x0 + x1),
+            0.5 * (y0 + y1),
+            f"{z1:g} m",
+            ha="center",
+            va="center",
+            fontsize=6,
+            color="w",
+            zorder=2,
+        )
     stages = scenario.mission.stages
     for i, st in enumerate(stages):
         col = BASE_COLOR if i == len(stages) - 1 else SITE_COLOR
-        ax.add_patch(Circle(st.goal.center_m, st.goal.radius_m, fill=False, color=col, lw=1.5,
-                            ls="--", zorder=3, label=f"goal: {st.name}"))
+        ax.add_patch(
+            Circle(
+                st.goal.center_m,
+                st.goal.radius_m,
+                fill=False,
+                color=col,
+                lw=1.5,
+                ls="--",
+                zorder=3,
+                label=f"goal: {st.name}",
+            )
+        )
     ax.set_xlim(-0.5, sx + 0.5)
     ax.set_ylim(-0.5, sy + 0.5)
     ax.set_aspect("equal")
@@ -41,14 +69,19 @@ def draw_world(ax, scenario: Any) -> None:
     ax.set_ylabel("y (m)")
 
 
-def draw_tree(ax, snap: dict[str, Any], color: str = "0.55", path_label: str = "best path $P$") -> None:
+def draw_tree(
+    ax, snap: dict[str, Any], color: str = "0.55", path_label: str = "best path $P$"
+) -> None:
     C = np.asarray(snap["centres"])
     P = np.asarray(snap["parents"])
     if C.shape[0] > 1:
         m = P >= 0
         segs = np.stack([C[P[m], :2], C[m, :2]], axis=1)
-        ax.add_collection(LineCollection(segs, colors=color, linewidths=0.4, zorder=4,
-                                         label="tree $T_r$ (formation centres)"))
+        ax.add_collection(
+            LineCollection(
+                segs, colors=color, linewidths=0.4, zorder=4, label="tree $T_r$ (formation centres)"
+            )
+        )
     path = np.asarray(snap["path"])
     if path.shape[0] > 1:
         ax.plot(path[:, 0], path[:, 1], "k:", lw=1.8, zorder=6, label=path_label)
@@ -58,18 +91,36 @@ def draw_trajectories(ax, log: dict[str, np.ndarray], upto: int | None = None) -
     tu = log["true_uav"][:upto] if upto is not None else log["true_uav"]
     tg = log["true_ugv"][:upto] if upto is not None else log["true_ugv"]
     for i in range(tu.shape[1]):
-        ax.plot(tu[:, i, 0], tu[:, i, 1], color=UAV_COLOR, lw=1.0, zorder=7,
-                label="UAV trajectories" if i == 0 else None)
+        ax.plot(
+            tu[:, i, 0],
+            tu[:, i, 1],
+            color=UAV_COLOR,
+            lw=1.0,
+            zorder=7,
+            label="UAV trajectories" if i == 0 else None,
+        )
         ax.plot(tu[-1, i, 0], tu[-1, i, 1], "^", color=UAV_COLOR, ms=6, mec="k", zorder=8)
     for i in range(tg.shape[1]):
         col = UGV_COLORS[i % len(UGV_COLORS)]
-        ax.plot(tg[:, i, 0], tg[:, i, 1], color=col, lw=1.0, zorder=7,
-                label="UGV trajectories" if i == 0 else None)
+        ax.plot(
+            tg[:, i, 0],
+            tg[:, i, 1],
+            color=col,
+            lw=1.0,
+            zorder=7,
+            label="UGV trajectories" if i == 0 else None,
+        )
         ax.plot(tg[-1, i, 0], tg[-1, i, 1], "s", color=col, ms=5, mec="k", zorder=8)
 
 
-def top_view(scenario: Any, log: dict[str, np.ndarray], snap: dict[str, Any] | None, path: Path,
-             title: str, path_label: str = "best path $P$") -> Path:
+def top_view(
+    scenario: Any,
+    log: dict[str, np.ndarray],
+    snap: dict[str, Any] | None,
+    path: Path,
+    title: str,
+    path_label: str = "best path $P$",
+) -> Path:
     fig, ax = plt.subplots(figsize=(6.2, 7.6))
     draw_world(ax, scenario)
     if snap is not None:
@@ -83,8 +134,14 @@ def top_view(scenario: Any, log: dict[str, np.ndarray], snap: dict[str, Any] | N
     return path
 
 
-def panels(scenario: Any, log: dict[str, np.ndarray], snaps: list[dict[str, Any]], path: Path,
-           title: str, ncols: int = 3) -> Path:
+def panels(
+    scenario: Any,
+    log: dict[str, np.ndarray],
+    snaps: list[dict[str, Any]],
+    path: Path,
+    title: str,
+    ncols: int = 3,
+) -> Path:
     """One panel per snapshot (tree, best path, trajectories up to that time)."""
     n = len(snaps)
     nrows = int(np.ceil(n / ncols))
@@ -114,18 +171,35 @@ def view_3d(scenario: Any, log: dict[str, np.ndarray], path: Path, title: str) -
         (x0, y0, z0), (x1, y1, z1) = o.min_m, o.max_m
         xx, yy = np.meshgrid([x0, x1], [y0, y1])
         ax.plot_surface(xx, yy, np.full_like(xx, z1), color="0.6", alpha=0.5)
-        for xs, ys in (([x0, x1], [y0, y0]), ([x0, x1], [y1, y1]), ([x0, x0], [y0, y1]), ([x1, x1], [y0, y1])):
+        for xs, ys in (
+            ([x0, x1], [y0, y0]),
+            ([x0, x1], [y1, y1]),
+            ([x0, x0], [y0, y1]),
+            ([x1, x1], [y0, y1]),
+        ):
             X, Z = np.meshgrid(xs, [z0, z1])
             Y, _ = np.meshgrid(ys, [z0, z1])
             ax.plot_surface(X, Y, Z, color="0.6", alpha=0.35)
     tu = log["true_uav"]
     tg = log["true_ugv"]
     for i in range(tu.shape[1]):
-        ax.plot(tu[:, i, 0], tu[:, i, 1], tu[:, i, 2], color=UAV_COLOR, lw=1.2,
-                label="UAVs" if i == 0 else None)
+        ax.plot(
+            tu[:, i, 0],
+            tu[:, i, 1],
+            tu[:, i, 2],
+            color=UAV_COLOR,
+            lw=1.2,
+            label="UAVs" if i == 0 else None,
+        )
     for i in range(tg.shape[1]):
-        ax.plot(tg[:, i, 0], tg[:, i, 1], np.zeros(tg.shape[0]), color=UGV_COLORS[i % 7], lw=1.0,
-                label="UGVs" if i == 0 else None)
+        ax.plot(
+            tg[:, i, 0],
+            tg[:, i, 1],
+            np.zeros(tg.shape[0]),
+            color=UGV_COLORS[i % 7],
+            lw=1.0,
+            label="UGVs" if i == 0 else None,
+        )
     sx, sy, sz = scenario.workspace.size_m
     ax.set_xlim(0, sx)
     ax.set_ylim(0, sy)
