@@ -149,9 +149,11 @@ def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
     assert s["publishes_dropped"] >= s["messages_dropped"]  # heartbeats and byes too
     for p in s["per_robot"].values():
         assert {"dropped", "late", "rejected", "missing", "fingerprint_mismatches"} <= set(p)
-    # a lost publish is missed by the 4 other robots (predicted, or late when it was delayed)
+    # a lost state message is missed by the 4 other robots: predicted, or recovered from the
+    # sender's next liveness heartbeat when that came in time
     missed = sum(p["missing"] for p in s["per_robot"].values())
-    assert missed >= 4 * s["messages_dropped"]
+    assert missed + s["messages_recovered"] >= 4 * s["messages_dropped"]
+    assert missed > 0 and s["messages_recovered"] > 0
     lat = s["recorder"]["mean_latency_ms"]
     assert all(190 <= v < 400 for v in lat.values()), lat
     assert not s["dead"]

@@ -115,25 +115,39 @@ def test_trees_identical_across_processes(sar1):
     assert hist == [int(v) for v in r.agents[0].fp_history.values()]
 
 
-def test_safety_action_when_an_obstacle_blocks_the_path(sar1_quiet):
-    """A wall appears across the UAV's way: the lazy check empties the path, the team
-    stops (safety action), and recovers once the wall is gone."""
-    box = np.array([[0.0, 13.0, 0.0, 30.0, 14.0, 5.0]])  # wall across the whole world
+def test_safety_action_when_obstacles_block_every_path(sar1_quiet):
+    """Walls appear all around the UAV: the lazy check empties the path, the UAV stops
+    (safety action) without touching them, and the team recovers once they are gone."""
+    cage: list[np.ndarray] = []
 
     def appear(runner):
-        runner.set_extra_obstacles(box)
+        x, y = runner.sim.xA[0, :2]
+        boxes = np.array(
+            [
+                [x - 3.0, y + 2.5, 0.0, x + 3.0, y + 3.0, 5.0],
+                [x - 3.0, y - 3.0, 0.0, x + 3.0, y - 2.5, 5.0],
+                [x - 3.0, y - 3.0, 0.0, x - 2.5, y + 3.0, 5.0],
+                [x + 2.5, y - 3.0, 0.0, x + 3.0, y + 3.0, 5.0],
+            ]
+        )
+        cage.append(boxes)
+        runner.set_extra_obstacles(boxes)
 
     def vanish(runner):
         runner.set_extra_obstacles(np.zeros((0, 6)))
 
     r = MissionRunner(
-        sar1_quiet, planners="shared", max_duration_s=60.0, events={35: appear, 80: vanish}
+        sar1_quiet, planners="shared", max_duration_s=70.0, events={35: appear, 90: vanish}
     )
     res = r.run()
     safety = res.log["safety"]
-    assert safety[36:80].any() and not safety[:35].any()
-    tu = res.log["true_uav"][:, 0, :3]
-    assert tu[35:80, 1].max() < 13.0 - 0.3  # never entered the wall
+    assert not safety[:35].any()
+    assert safety[36:90].any()
+    box = cage[0]
+    tu = res.log["true_uav"][35:90, 0, :2]
+    inner_lo = box[:, :2].min(axis=0) + 0.5 + 0.3
+    inner_hi = box[:, 3:5].max(axis=0) - 0.5 - 0.3
+    assert (tu >= inner_lo).all() and (tu <= inner_hi).all()  # never touched the walls
     assert res.summary["collisions"] == {"obstacle": 0, "inter_robot": 0}
     assert res.summary["stages"][0]["reached_at_s"] is not None  # recovered and went on
 

@@ -167,6 +167,7 @@ class Agent:
             goal=st.goal_sample(),
             goal_bias=sc.planner.goal_bias,
         )
+        self.cost_to_go: EuclideanHeuristic
         if sc.planner.heuristic == "geodesic":
             self.cost_to_go = GeodesicHeuristic(f, self.tm, st.goal_c, st.goal_r_tree)
         else:

@@ -72,7 +72,7 @@ def plan_stages(team: Team) -> list[StagePlan]:
             st.formation,
             uav_groups,
             ugv_groups,
-            tuple(sc.workspace.size_m),
+            (sc.workspace.size_m[0], sc.workspace.size_m[1], sc.workspace.size_m[2]),
             speed=speed,
             gain=gain,
             sample_altitude=st.sample_altitude_m,

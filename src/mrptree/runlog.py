@@ -44,15 +44,16 @@ def save_run(
 ) -> tuple[Path, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     arrays = dict(log)
-    meta = {"scenario": summary.get("scenario"), "snapshots": []}
+    snaps_meta: list[dict[str, Any]] = []
+    meta: dict[str, Any] = {"scenario": summary.get("scenario"), "snapshots": snaps_meta}
     for i, s in enumerate(snapshots):
         arrays[f"snap{i}_centres"] = s["centres"]
         arrays[f"snap{i}_parents"] = s["parents"]
         arrays[f"snap{i}_path"] = s["path"]
-        meta["snapshots"].append({k: s[k] for k in ("tick", "t_s", "label", "stage")})
+        snaps_meta.append({k: s[k] for k in ("tick", "t_s", "label", "stage")})
     arrays["meta"] = np.array(json.dumps(meta))
     npz = out_dir / "run.npz"
-    np.savez_compressed(npz, **arrays)
+    np.savez_compressed(npz, **arrays)  # type: ignore[arg-type]
     js = out_dir / "summary.json"
     js.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return js, npz

@@ -160,9 +160,9 @@ class Planner(_Strict):
 class Constraints(_Strict):
     uav_rho_m: PosFloat = 1.0
     ugv_rho_m: PosFloat = 1.2
-    obstacle_margin_m: NonNegFloat = 0.5
+    obstacle_margin_m: NonNegFloat = 0.7
     """Planning clearance added to every robot's radius against obstacles and walls."""
-    pair_margin_m: NonNegFloat = 0.3
+    pair_margin_m: NonNegFloat = 0.6
     """Planning adds this to rho; violations are counted on true states against rho."""
     pairs: Literal["same-type", "all"] = "same-type"
     """``all`` also constrains UAV-UGV pairs (horizontal distance)."""
@@ -316,7 +316,6 @@ class Scenario(_Strict):
                         (f"{loc}.groups", f"unknown group {gname!r}; allowed: {sorted(groups)}")
                     )
             cx, cy = s.goal.center_m
-            r = s.goal.radius_m
             if not (0 <= cx <= sx and 0 <= cy <= sy):
                 errs.append(
                     (f"{loc}.goal.center_m", f"{[cx, cy]} is outside the workspace 0..{[sx, sy]} m")
@@ -334,13 +333,13 @@ class Scenario(_Strict):
                     errs.append(
                         (f"{loc}.sample_altitude_m", "needs low < high <= workspace height")
                     )
-            del r
         return errs
 
     # -- derived objects ------------------------------------------------------------------
     def world(self) -> World:
         obs = np.array([[*o.min_m, *o.max_m] for o in self.workspace.obstacles], dtype=float)
-        return World(size_m=tuple(self.workspace.size_m), obstacles=obs.reshape(-1, 6))
+        sx, sy, sz = self.workspace.size_m
+        return World(size_m=(sx, sy, sz), obstacles=obs.reshape(-1, 6))
 
     @staticmethod
     def model_class(kind: str) -> type:

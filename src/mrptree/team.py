@@ -72,7 +72,7 @@ class Team:
     @cached_property
     def controllers(self) -> list:
         dt = self.scenario.timing.control_dt_s
-        out = []
+        out: list[QuadrotorController | CarController] = []
         for t, i in enumerate(self.order):
             cp = self.scenario.controller_params(i)
             if t < self.nA:

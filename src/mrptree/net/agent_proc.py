@@ -30,9 +30,13 @@ x_hat). Two refinements keep a slow robot from being mistaken for a lost message
 previous message came only recently is waited for until ``behind_factor * peer_timeout_s`` after
 it, and a peer whose liveness heartbeat (every ``alive_period_s``, from a background thread,
 carrying the tick it is busy with) says it is still busy with the previous tick is waited for as
-long as it says so, up to ``max_wait_s``. Wall time per tick is whatever the slowest robot (or the
-timeout) needs. With a perfect network the run is therefore the in-process one, however loaded the
-machine.
+long as it says so, up to ``max_wait_s``. The liveness heartbeat repeats the fields (tick, k,
+state, fingerprint) of the sender's last state message, so a state message lost on the way (e.g.
+dropped by Zenoh's congestion control while the network is flooded, or by the fault injection) is
+recovered from the next heartbeat that gets through (counted as ``recovered``;
+``recover_from_heartbeats=False`` turns this off). Wall time per tick is whatever the slowest
+robot (or the timeout) needs. With a perfect network the run is therefore the in-process one,
+however loaded the machine.
 
 *Realtime*: ticks at 10 Hz (``cycle_s``) on the wall clock from an epoch agreed in the handshake
 (the latest "ready" time announced in the peers' heartbeats plus ``start_delay_s``). After
@@ -100,7 +104,7 @@ little-endian byte strings. ``type`` is one of
   ``received`` / ``missing`` (peer ids), ``cycle_ms``, ``complete``, ``events`` and the
   cumulative counters ``rejected`` (by reason), ``late``, ``dropped`` (own publishes lost by the
   fault injection, any kind), ``state_dropped`` (own state messages lost), ``published``,
-  ``fp_mismatches``, ``resyncs``, ``safety_count``, ``overruns``;
+  ``fp_mismatches``, ``resyncs``, ``safety_count``, ``overruns``, ``recovered``;
 * ``event``: ``tick`` and ``text`` (peer declared dead, peer ended, ...), written at once;
 * ``end``: reason, last tick, completion, stage/tree-reached ticks, final fingerprint and k,
   counters, transport statistics.
@@ -375,6 +379,7 @@ def run_agent(
     realtime_max_samples: int | None = None,
     behind_factor: float = 1.5,
     alive_period_s: float = 0.1,
+    recover_from_heartbeats: bool = True,
     max_wait_s: float | None = None,
     exit_with_parent: bool = False,
     linger_s: float | None = None,
@@ -462,7 +467,8 @@ def run_agent(
 
     R = _Run(tick=-1, complete=False, reason="interrupted", exit_code=EXIT_INTERRUPTED,
              published=0, message_bytes=0, state_published=0, state_bytes=0, state_dropped=0,
-             fp_mismatches=0, overruns=0, events=[], published_tick=-1, last_state=None)
+             fp_mismatches=0, overruns=0, recovered=0, events=[], published_tick=-1,
+             last_state=None, last_fields=None)
     peers = _Peers([i for i in range(n0) if i != robot_id])
     guard = MessageGuard(team_id, key, team0.state_sizes, robot_id)
     agent: Agent | None = None
@@ -494,6 +500,15 @@ def run_agent(
             if m.tick >= peers.alive_tick.get(rid, -2):
                 peers.alive_tick[rid] = m.tick
                 peers.alive_at[rid] = time.monotonic()
+            if m.tick >= 0 and recover_from_heartbeats:
+                # a liveness heartbeat repeats the fields of the sender's last state message:
+                # it stands in for that message if the message itself was lost
+                if m.tick > peers.last_heard.get(rid, -1):
+                    peers.last_heard[rid] = m.tick
+                    peers.arrival[rid] = time.monotonic()
+                if cur_tick <= m.tick <= max(cur_tick, 0) + MAX_PENDING_TICKS and \
+                        rid not in peers.pending.get(m.tick, {}):
+                    peers.pending.setdefault(m.tick, {})[rid] = m
             return rid
         if m.kind == "bye":
             if rid not in peers.finished:
@@ -535,11 +550,15 @@ def run_agent(
         """Publish one message; ``tick``/``state`` None: the last published state's (liveness)."""
         assert agent is not None
         with pub_lock:  # also orders liveness heartbeats after the state they refer to
-            if tick is None:
-                tick, state = R.published_tick, R.last_state
-            msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=agent.k,
-                              state=state, fingerprint=agent.committed_fp, send_time=time.time(),
-                              kind=kind)
+            if tick is None and R.last_fields is not None:
+                # liveness: the fields of the last state message again (see ingest)
+                tick, k, fp, state = R.last_fields
+            else:
+                tick = R.published_tick if tick is None else tick
+                state = R.last_state if state is None else state
+                k, fp = agent.k, agent.committed_fp
+            msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=k, state=state,
+                              fingerprint=fp, send_time=time.time(), kind=kind)
             data = encode(msg, key)
             stats = getattr(transport, "stats", None)
             lost0 = stats.get("dropped", 0) if isinstance(stats, dict) else 0
@@ -549,6 +568,7 @@ def run_agent(
             if kind == "state":
                 R.published_tick = tick
                 R.last_state = state
+                R.last_fields = (tick, k, fp, state)
                 R.state_published += 1
                 R.state_bytes += len(data)
                 if isinstance(stats, dict) and stats.get("dropped", 0) > lost0:
@@ -560,6 +580,8 @@ def run_agent(
         # "I am alive and busy with tick R.published_tick": lets lockstep peers tell a robot that
         # is slow (a long cycle, a first-call compilation) from one that is gone
         while not alive_stop.wait(alive_period_s):
+            if R.last_fields is None:  # tick -1 heartbeats belong to the handshake
+                continue
             try:
                 publish("heartbeat", None, None)
             except Exception:  # transport closed underneath: stop quietly
@@ -705,6 +727,7 @@ def run_agent(
             for old in [t for t in peers.pending if t < tick]:
                 del peers.pending[old]
             received = {p: m for p, m in peers.pending.pop(tick, {}).items() if p in peers.live}
+            R.recovered += sum(m.kind == "heartbeat" for m in received.values())
             # -- fingerprint check (against the tree committed in the previous cycle) --
             prev = agent.fp_history.get(tick - 1)
             for _p, m in sorted(received.items()):
@@ -786,6 +809,7 @@ def run_agent(
                 "state_dropped": R.state_dropped, "fp_mismatches": R.fp_mismatches,
                 "resyncs": int(agent.resyncs),
                 "safety_count": int(agent.safety_count), "overruns": R.overruns,
+                "recovered": R.recovered,
             }
             R.events = []
             if complete:
@@ -879,7 +903,7 @@ def run_agent(
             "heartbeats": peers.heartbeats, "overflow_future": peers.overflow,
             "published": R.published, "message_bytes": R.message_bytes,
             "state_published": R.state_published, "state_bytes": R.state_bytes,
-            "state_dropped": R.state_dropped,
+            "state_dropped": R.state_dropped, "recovered": R.recovered,
             "fp_mismatches": R.fp_mismatches, "overruns": R.overruns,
             "dead": {str(k): v for k, v in peers.removed.items()},
             "finished_peers": {str(k): v for k, v in peers.finished.items()},
@@ -924,16 +948,46 @@ def make_transport(
     jitter_s: float = 0.0,
     fault_seed: int = 0,
     multicast_scouting: bool = False,
+    reliable: bool = True,
 ) -> Transport:
-    """A robot's ZenohTransport, wrapped in a FaultyTransport when loss or delay is asked for."""
+    """A robot's ZenohTransport, wrapped in a FaultyTransport when loss or delay is asked for.
+
+    ``reliable`` (lockstep): publish with Zenoh's ``CongestionControl.BLOCK`` instead of the
+    transport's ``DROP``. With ``DROP``, Zenoh discards a message whose transmission queue is not
+    free within ``wait_before_drop`` (1 ms by default); on a loaded computer (five agents on two
+    busy cores) 2 of 60 000 deliveries of a 3000-tick run were lost that way, each costing a
+    lockstep timeout and the bit-for-bit equality with the in-process run. Realtime agents keep
+    ``DROP`` (a publish must never hold up the 10 Hz loop; a lost state is recovered from the
+    liveness heartbeat or predicted).
+    """
     from mrptree.net.transport import FaultyTransport
     from mrptree.net.zenoh_transport import ZenohTransport
 
     zt = ZenohTransport(team_key_expr(scenario_name), robot_id, listen=listen, connect=connect,
                         multicast_scouting=multicast_scouting)
+    if reliable:
+        _use_blocking_publisher(zt)
     if loss > 0 or delay_s > 0 or jitter_s > 0:
         return FaultyTransport(zt, loss=loss, delay_s=delay_s, jitter_s=jitter_s, seed=fault_seed)
     return zt
+
+
+def _use_blocking_publisher(zt: Any) -> None:
+    """Re-declare a ZenohTransport's publisher with ``CongestionControl.BLOCK``.
+
+    Uses the transport's private ``_session``/``_publisher``: ZenohTransport has no option for the
+    congestion control yet (asked for in the hand-over notes); drop this when it has.
+    """
+    import zenoh
+
+    old = getattr(zt, "_publisher", None)
+    session = getattr(zt, "_session", None)
+    if old is None or session is None:  # pragma: no cover - a recorder, or another transport
+        return
+    pub = session.declare_publisher(
+        zt.publish_key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+    zt._publisher = pub
+    old.undeclare()
 
 
 def fault_seed_for(seed: int, robot_id: int) -> int:

@@ -27,8 +27,8 @@ from the robots' true states, prediction error of the team's first robot against
 states, stages and tree fingerprint of that robot. Robots that have died have NaN rows after their
 last tick. ``run.npz`` has two more arrays, ``fingerprint`` (T, n) uint64 (committed fingerprint
 of each robot's tree after the tick, team order, 0 where absent) and ``alive`` (T, n) bool. The
-summary adds ``per_robot`` (dropped, rejected, late, missing messages, fingerprint mismatches,
-exit code), ``dead`` (who was declared dead by whom at which tick), ``kills``,
+summary adds ``per_robot`` (dropped, rejected, late, missing and recovered messages, fingerprint
+mismatches, exit code), ``dead`` (who was declared dead by whom at which tick), ``kills``,
 ``fingerprint_disagreement_ticks`` (ticks at which the live robots' committed fingerprints were not
 all equal) and ``recorder``. ``messages_dropped`` counts the state messages lost by the fault
 injection (one per lost publish, which every receiver misses; ``MissionRunner`` counts lost copies
@@ -639,6 +639,7 @@ def merge_logs(
             "dropped": dr, "publishes_dropped": dr_all, "rejected": rej,
             "rejected_total": int(sum(rej.values())),
             "own_key_dropped": own, "late": int(src.get("late", 0)), "missing": missing,
+            "recovered": int(src.get("recovered", 0)),
             "fingerprint_mismatches": int(src.get("fp_mismatches", 0)),
             "resyncs": int(src.get("resyncs", 0)),
             "declared_dead": {k: int(v) for k, v in (e or {}).get("dead", {}).items()},
@@ -698,6 +699,7 @@ def merge_logs(
         "messages_dropped": int(dropped),
         "publishes_dropped": int(dropped_all),
         "messages_late": int(late),
+        "messages_recovered": int(sum(p["recovered"] for p in per_robot.values())),
         "messages_rejected": dict(rejected),
         "fingerprint_mismatches": int(mism),
         "resyncs": int(resyncs),

@@ -106,6 +106,7 @@ def agent(
     try:
         tr = make_transport(sc.name, robot, listen=list(listen or []),
                             connect=list(connect or []), loss=loss, delay_s=delay / 1e3,
+                            reliable=lockstep,
                             fault_seed=fault_seed_for(seed_eff, robot) if fault_seed is None
                             else fault_seed)
     except Exception as e:  # zenoh raises its own error types (port taken, bad endpoint)

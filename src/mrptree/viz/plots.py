@@ -79,7 +79,8 @@ def draw_tree(
         segs = np.stack([C[P[m], :2], C[m, :2]], axis=1)
         ax.add_collection(
             LineCollection(
-                segs, colors=color, linewidths=0.4, zorder=4, label="tree $T_r$ (formation centres)"
+                list(segs), colors=color, linewidths=0.4, zorder=4,
+                label="tree $T_r$ (formation centres)",
             )
         )
     path = np.asarray(snap["path"])
