@@ -122,17 +122,17 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
     t0 = time.perf_counter()
     s = launch("sar_1uav_4ugv", out_dir=tmp_path)
     wall = time.perf_counter() - t0
+    print(f"\nfull launch of sar_1uav_4ugv: complete {s['mission_complete']} at "
+          f"{s['completion_time_s']} s mission time, {s['cycles']} ticks, {wall:.1f} s wall")
     assert s["processes"] == 5 and set(s["exit_codes"].values()) == {0}
-    assert s["mission_complete"], s
     assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
     assert s["agents_agree"]
-    ends = [read_agent_log(tmp_path / f"robot{r}")["end"] for r in range(5)]
-    assert {e["reason"] for e in ends} == {"complete"}
-    print(f"\nfull launch of sar_1uav_4ugv: complete at {s['completion_time_s']} s mission time, "
-          f"{wall:.1f} s wall")
     if os.environ.get("MRPTREE_FULL_EQUALITY") == "1":
         ref = MissionRunner(sar, planners="per-robot").run()
         assert_equal_to_reference(tmp_path, ref, sar)
+    assert s["mission_complete"], "the planner did not complete the mission"
+    ends = [read_agent_log(tmp_path / f"robot{r}")["end"] for r in range(5)]
+    assert {e["reason"] for e in ends} == {"complete"}
 
 
 @pytest.mark.network

@@ -171,8 +171,11 @@ def run(
 def _register_optional_commands() -> None:
     """Commands whose modules keep their heavy imports inside the functions."""
     from mrptree.experiments.cli import experiment
+    from mrptree.net.netcli import agent, launch
 
     app.command(help="Reproduce the paper's experiments (Figs. 4-7) with a report.")(experiment)
+    app.command(help="Run one robot as its own process over Zenoh.")(agent)
+    app.command(help="Start one agent process per robot over Zenoh and record the run.")(launch)
 
 
 @app.command()
