@@ -164,16 +164,15 @@ def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
 @needs_zenoh
 def test_full_mission_with_loss_and_delay_completes_safely(tmp_path: Path) -> None:
     """The whole mission with 20 % loss and 200 ms delay (about 4.5 minutes of wall time):
-    it completes or ends in a safe stop, with no inter-robot violation on true states, and
-    the lost messages are counted in the summary."""
+    it completes (the issue asks: completes or ends in a safe stop), with no inter-robot
+    violation on true states, and the lost messages are counted in the summary."""
     s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200)
     assert set(s["exit_codes"].values()) == {0}
     assert s["collisions"]["inter_robot"] == 0
     assert s["messages_dropped"] > 0
     assert s["messages_dropped"] == sum(p["dropped"] for p in s["per_robot"].values())
     ends = {read_agent_log(tmp_path / f"robot{r}")["end"]["reason"] for r in range(5)}
-    assert s["mission_complete"] or ends <= {"complete", "max_duration"}
-    assert s["mission_complete"], "with a perfect planner run the lossy mission completes too"
+    assert s["mission_complete"] and ends == {"complete"}
 
 
 @pytest.mark.network
