@@ -489,33 +489,24 @@ class Agent:
         )
 
     def _split(self, flat: np.ndarray) -> list[np.ndarray]:
-        st = self.stage
-        out = []
-        o = 0
-        for _ in st.activeA:
-            out.append(flat[o : o + 12].copy())
-            o += 12
-        for _ in st.activeG:
-            out.append(flat[o : o + 5].copy())
-            o += 5
-        return out
+        """Copies of the active robots' states (stage order) from a packed team state."""
+        views = self._unpack(flat)
+        return [np.array(views[t]) for t in self.stage.active]
 
     def _correction(self, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
         """h of Eq. 21: alpha * P(x_hat - x) for the UAVs and UGVs in the tree."""
         st = self.stage
         a = self.alpha
-        if st.activeA.size:
-            XA = np.array([team_x[t] for t in st.activeA])
-            PA = np.array([pred[t] for t in st.activeA])
-            ca = Team.project(PA) - Team.project(XA)
-        else:
-            ca = np.zeros((0, 4))
-        if st.activeG.size:
-            XG = np.array([team_x[t] for t in st.activeG])
-            PG = np.array([pred[t] for t in st.activeG])
-            cg = Team.project(PG) - Team.project(XG)
-        else:
-            cg = np.zeros((0, 3))
+
+        def error(ids: np.ndarray, width: int) -> np.ndarray:
+            if not ids.size:
+                return np.zeros((0, width))
+            X = np.array([team_x[t] for t in ids])
+            P = np.array([pred[t] for t in ids])
+            return Team.project(P) - Team.project(X)
+
+        ca = error(st.activeA, 4)
+        cg = error(st.activeG, 3)
         for c in (ca, cg):
             c[:, -1] = np.arctan2(np.sin(c[:, -1]), np.cos(c[:, -1]))
         return a * ca, a * cg
