@@ -169,7 +169,16 @@ class Agent:
         )
         self.cost_to_go: EuclideanHeuristic
         if sc.planner.heuristic == "geodesic":
-            self.cost_to_go = GeodesicHeuristic(f, self.tm, st.goal_c, st.goal_r_tree)
+            self.cost_to_go = GeodesicHeuristic(
+                f,
+                self.tm,
+                st.goal_c,
+                st.goal_r_tree,
+                clearance_m=sc.planner.heuristic_clearance_m,
+                clearance_weight=sc.planner.heuristic_clearance_weight,
+                narrow_m=sc.planner.heuristic_narrow_m,
+                narrow_cost=sc.planner.heuristic_narrow_cost,
+            )
         else:
             self.cost_to_go = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
         self._reset_root(team_x, tick)
@@ -324,6 +333,8 @@ class Agent:
                 self.horizon_nodes,
                 f.gain,
                 f.speed,
+                f.turn_radius,
+                f.reverse_speed,
                 EPS_SAMPLE_M,
                 self._bufC,
                 self._bufH,

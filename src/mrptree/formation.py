@@ -16,7 +16,13 @@ The team distance of Eq. 20 is ``d = sum_i ||p_ref_i(c1) - p_ref_i(c2)||``, whic
 these generators is ``sum_g w_g ||c1_g - c2_g||`` over blocks ``g`` of the centre
 (``metric_groups``): exact, and what the nearest-neighbour index uses.
 The centre moves toward the sample by the first-order model ``c' = k (s - c)`` with a
-speed limit, discretised at the planner cycle.
+speed limit, discretised at the planner cycle. With UGVs in the formation the centre
+also has a heading: its direction of motion turns toward the sample with curvature at
+most ``1 / turn_radius`` (a Dubins-like reference, backing up at ``reverse_speed``
+toward a sample behind the cars), so that the path every car of the
+translating formation must follow is one a car can drive; without it the centre would
+turn on the spot at each new segment and the cars, which cannot, would lag sideways
+into the obstacles (this is our addition to the paper's first-order model).
 """
 
 from __future__ import annotations
@@ -42,6 +48,8 @@ class Formation:
     speed, gain : float             centre speed limit (m/s) and first-order gain (1/s).
     metric_groups : list of (a, b, w)   Eq. 20 as a weighted sum of block norms.
     radius : float                  largest formation radius (m).
+    turn_radius : float             smallest radius of the centre's path (m; 0 = no limit).
+    reverse_speed : float           centre speed limit when the cars back up (m/s).
     """
 
     dim: int
@@ -56,6 +64,8 @@ class Formation:
     gain: float
     metric_groups: tuple[tuple[int, int, float], ...]
     radius: float
+    turn_radius: float = 0.0
+    reverse_speed: float = 0.0
 
     @property
     def nA(self) -> int:
@@ -115,6 +125,8 @@ def build_formation(
     speed: float,
     gain: float,
     sample_altitude: tuple[float, float] | None = None,
+    turn_radius: float = 0.0,
+    reverse_speed: float = 0.0,
 ) -> Formation:
     """Formation for one stage.
 
@@ -181,4 +193,6 @@ def build_formation(
         gain=float(gain),
         metric_groups=weights,
         radius=float(radius),
+        turn_radius=float(turn_radius) if nG else 0.0,
+        reverse_speed=float(min(reverse_speed, speed)) if nG else 0.0,
     )

@@ -19,6 +19,16 @@ from mrptree.scenario import Scenario, Stage
 from mrptree.team import Team
 
 
+TURN_RADIUS_FACTOR = 1.5
+"""Default radius of a car formation's centre path, in minimum turning radii of its cars:
+headroom for the tracking law (pure pursuit lags, and needs steering left to correct)."""
+
+
+REVERSE_SPEED_FACTOR = 0.8
+"""Centre speed limit when backing up, in reverse speed limits of the group's cars
+(headroom for the along-track lag of the tracking law)."""
+
+
 @dataclass(frozen=True)
 class StagePlan:
     index: int
@@ -58,6 +68,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
         activeG: list[int] = []
         uav_groups = []
         ugv_groups = []
+        turn_radius = 0.0
+        reverse_speed = np.inf
         for g in groups:
             members = [t for t, i in enumerate(team.order) if sc.robots[i].group == g.name]
             (activeA if g.type == "uav" else activeG).extend(members)
@@ -66,6 +78,14 @@ def plan_stages(team: Team) -> list[StagePlan]:
                 uav_groups.append((len(members), g.radius_m, g.phase_rad, g.altitude_m, yaw))
             else:
                 ugv_groups.append((len(members), g.radius_m, g.phase_rad))
+                if g.turn_radius_m is not None:
+                    r_turn = g.turn_radius_m
+                else:
+                    r_min = max(team.params[t].min_turning_radius_m for t in members)
+                    r_turn = TURN_RADIUS_FACTOR * r_min
+                turn_radius = max(turn_radius, r_turn)
+                v_rev = min(team.controllers[t].cparams.max_reverse_speed_m_s for t in members)
+                reverse_speed = min(reverse_speed, REVERSE_SPEED_FACTOR * v_rev)
         speed = min(g.speed_m_s for g in groups)
         gain = min(g.gain_1_s for g in groups)
         form = build_formation(
@@ -76,6 +96,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
             speed=speed,
             gain=gain,
             sample_altitude=st.sample_altitude_m,
+            turn_radius=turn_radius,
+            reverse_speed=float(reverse_speed) if np.isfinite(reverse_speed) else 0.0,
         )
         r_tree = max(st.goal.radius_m - form.radius - 0.5, 0.25 * st.goal.radius_m)
         out.append(

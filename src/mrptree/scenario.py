@@ -147,14 +147,25 @@ class Planner(_Strict):
     goal_bias: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
     max_nodes: Annotated[int, Field(ge=100)] = 50000
     heuristic: Literal["euclidean", "geodesic"] = "euclidean"
+    """Cost-to-go used to choose the best path (see mrptree.planning.heuristic)."""
+    heuristic_clearance_m: NonNegFloat = 1.0
+    """Geodesic: where the formation's slots have less than this slack beyond their
+    planning margins, a metre of path costs more (0 = plain shortest paths)."""
+    heuristic_clearance_weight: NonNegFloat = 3.0
+    """Geodesic: extra cost per metre at zero slack (it falls quadratically to 0 at
+    ``heuristic_clearance_m``)."""
+    heuristic_narrow_m: NonNegFloat = 0.25
+    """Geodesic: a gap where the slots have less slack than this (about the tracking
+    error of a car formation) costs ``heuristic_narrow_cost`` more per metre: the field
+    leads through it only when no wider way exists."""
+    heuristic_narrow_cost: NonNegFloat = 25.0
     path_time_weight: Annotated[float, Field(ge=0.0)] = 0.5
     """Best path minimises cost-to-go + weight * (time along the path * formation speed)."""
-    """Cost-to-go used to choose the best path (see mrptree.planning.heuristic)."""
     lazy_check_s: NonNegFloat = 1.0
+    """How far ahead the lazy check propagates the measured team along the path."""
     reset_from: Literal["measured", "predicted"] = "measured"
     """State a safety reset roots the new tree at: the broadcast measurements, or the
     plan's prediction (always inside the margins; the correction h then closes the gap)."""
-    """How far ahead the lazy check propagates the measured team along the path."""
 
 
 class Constraints(_Strict):
@@ -180,6 +191,9 @@ class Group(_Strict):
     """First-order gain of the centre towards the sample."""
     altitude_m: PosFloat | None = None
     """UAV groups: flight altitude in air-ground formation."""
+    turn_radius_m: PosFloat | None = None
+    """UGV groups: smallest radius of the formation centre's path (default:
+    TURN_RADIUS_FACTOR x the largest minimum turning radius of the group's cars)."""
 
 
 class Robot(_Strict):

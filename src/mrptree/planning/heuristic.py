@@ -19,7 +19,7 @@ import scipy.sparse.csgraph
 from numba import njit
 
 from mrptree.formation import Formation
-from mrptree.planning.kernels import refs_free
+from mrptree.planning.kernels import formation_refs, ref_slack
 
 UNREACHABLE_COST = 1.0e6
 
@@ -42,6 +42,10 @@ class GeodesicHeuristic(EuclideanHeuristic):
         goal_c: np.ndarray,
         goal_r: float,
         resolution_m: float = 0.5,
+        clearance_m: float = 0.0,
+        clearance_weight: float = 0.0,
+        narrow_m: float = 0.0,
+        narrow_cost: float = 0.0,
     ) -> None:
         super().__init__(goal_c, goal_r)
         f = formation
@@ -53,17 +57,19 @@ class GeodesicHeuristic(EuclideanHeuristic):
         self.shape = (nx, ny)
         xs = lo[0] + self.res * np.arange(nx)
         ys = lo[1] + self.res * np.arange(ny)
-        levels = [None] if f.dim == 2 else list(np.linspace(f.lo[2], f.hi[2], 4))
-        free = np.zeros((nx, ny), dtype=bool)
-        for i, x in enumerate(xs):
-            for j, y in enumerate(ys):
-                for z in levels:
-                    c = np.array([x, y]) if z is None else np.array([x, y, z])
-                    ra, rg = f.references(c, 0.0)
-                    if refs_free(ra, rg, tm):
-                        free[i, j] = True
-                        break
+        levels = np.array([0.0]) if f.dim == 2 else np.linspace(f.lo[2], f.hi[2], 4)
+        slack = np.empty((nx, ny))
+        _grid_slack(xs, ys, levels, f.dim, f.SA, f.bA, f.yawA, f.SG, f.bG, tm, slack)
+        free = slack >= 0.0
         self.free = free
+        self.slack = slack
+        # cost per metre: 1 + weight * (1 - slack / clearance)^2 below the clearance
+        cell_cost = np.ones((nx, ny))
+        if clearance_m > 0.0 and clearance_weight > 0.0:
+            pen = np.clip(1.0 - slack / clearance_m, 0.0, 1.0)
+            cell_cost += clearance_weight * pen * pen
+        # a gap narrower than the formation's tracking error is a last resort
+        cell_cost[slack < narrow_m] += narrow_cost
         idx = np.arange(nx * ny).reshape(nx, ny)
         rows, cols, w = [], [], []
         for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
@@ -72,7 +78,8 @@ class GeodesicHeuristic(EuclideanHeuristic):
             m = free[i0:i1, j0:j1] & free[i0 + di : i1 + di, j0 + dj : j1 + dj]
             rows.append(idx[i0:i1, j0:j1][m])
             cols.append(idx[i0 + di : i1 + di, j0 + dj : j1 + dj][m])
-            w.append(np.full(int(m.sum()), self.res * float(np.hypot(di, dj))))
+            pair_cost = 0.5 * (cell_cost[i0:i1, j0:j1] + cell_cost[i0 + di : i1 + di, j0 + dj : j1 + dj])
+            w.append(self.res * float(np.hypot(di, dj)) * pair_cost[m])
         r = np.concatenate(rows)
         c = np.concatenate(cols)
         g = scipy.sparse.coo_matrix((np.concatenate(w), (r, c)), shape=(nx * ny, nx * ny)).tocsr()
@@ -129,3 +136,29 @@ def _geodesic_cost(C, dist, ox, oy, res, gx, gy, gr, unreachable, out):  # pragm
                 if v < best:
                     best = v
         out[m] = best if best < np.inf else unreachable + eu
+
+
+@njit(cache=True)
+def _grid_slack(xs, ys, levels, dim, SA, bA, yawA, SG, bG, tm, out):  # pragma: no cover
+    """Smallest reference slack of the formation at every grid cell (best altitude)."""
+    nA = SA.shape[0]
+    nG = SG.shape[0]
+    refA = np.empty((nA, 4))
+    refG = np.empty((nG, 3))
+    rs = np.empty(nA + nG)
+    c = np.zeros(dim)
+    for i in range(xs.shape[0]):
+        for j in range(ys.shape[0]):
+            best = -np.inf
+            for z in range(levels.shape[0]):
+                c[0] = xs[i]
+                c[1] = ys[j]
+                if dim == 3:
+                    c[2] = levels[z]
+                formation_refs(c, 0.0, SA, bA, yawA, SG, bG, refA, refG)
+                ref_slack(refA, refG, tm, rs)
+                m = np.inf
+                for q in range(nA + nG):
+                    m = min(m, rs[q])
+                best = max(best, m)
+            out[i, j] = best

@@ -333,7 +333,7 @@ def safe_stop(x0, floor0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def expand_segment(
+def _segment(
     c0,
     h0,
     x0,
@@ -350,23 +350,17 @@ def expand_segment(
     n_max,
     gain,
     vmax,
+    turn_r,
+    vrev,
+    dubins,
+    rev,
     eps,
     out_c,
     out_h,
     out_x,
     out_f,
 ):  # pragma: no cover - compiled
-    """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
-
-    The centre follows ``c' = gain (s - c)`` with speed limit ``vmax``, discretised at the
-    cycle; every cycle the team is propagated in closed loop (w = 0) and, if feasible and
-    the references are in W_free (against the parent's floors ``f0``, see
-    :func:`ratchet_ok`), a node (centre, heading, team state, floors) is written.
-    Stops at the first infeasible step, when the centre reaches the sample (``eps``), or
-    when it enters the goal disc (``goal_c``, ``goal_r`` on the first two coordinates).
-    The segment is then trimmed back to its last node from which the safety action is
-    feasible (:func:`safe_stop`).
-    """
+    """One segment of :func:`expand_segment`, forward or (``rev``) backing up."""
     nA = SA.shape[0]
     nG = SG.shape[0]
     nS = nA + nG + 3
@@ -393,17 +387,39 @@ def expand_segment(
         dist = math.sqrt(dist)
         if dist <= eps:
             break
-        step = min(gain * dist * cycle, vmax * cycle)
-        if nG > 0:
-            mx = 0.0
-            my = 0.0
+        if dubins:
+            # Dubins-like centre: the direction of motion turns toward the sample by at
+            # most step / R
+            step = min(gain * dist * cycle, (vrev if rev else vmax) * cycle)
+            mdir = h + math.pi if rev else h
+            bearing = math.atan2(s[1] - c[1], s[0] - c[0])
+            dh = bearing - mdir
+            dh = math.atan2(math.sin(dh), math.cos(dh))
+            dmax = step / turn_r
+            if dh > dmax:
+                dh = dmax
+            elif dh < -dmax:
+                dh = -dmax
+            mdir = mdir + dh
+            h = mdir - math.pi if rev else mdir
+            h = math.atan2(math.sin(h), math.cos(h))
+            # first-order step along the direction of motion (extra coordinates straight)
+            c[0] += math.cos(mdir) * step
+            c[1] += math.sin(mdir) * step
+            for d in range(2, D):
+                c[d] += (s[d] - c[d]) / dist * step
+        else:
+            step = min(gain * dist * cycle, vmax * cycle)
+            if nG > 0:
+                mx = 0.0
+                my = 0.0
+                for d in range(D):
+                    mx += SG[0, 0, d] * (s[d] - c[d])
+                    my += SG[0, 1, d] * (s[d] - c[d])
+                if mx * mx + my * my > 1e-18:
+                    h = math.atan2(my, mx)
             for d in range(D):
-                mx += SG[0, 0, d] * (s[d] - c[d])
-                my += SG[0, 1, d] * (s[d] - c[d])
-            if mx * mx + my * my > 1e-18:
-                h = math.atan2(my, mx)
-        for d in range(D):
-            c[d] += (s[d] - c[d]) / dist * step
+                c[d] += (s[d] - c[d]) / dist * step
         formation_refs(c, h, SA, bA, yawA, SG, bG, refA, refG)
         ref_slack(refA, refG, tm, rcur)
         if not ratchet_ok(rcur, rfloor):
@@ -430,6 +446,55 @@ def expand_segment(
         count = max(count - 1 - 2 * tries, 0)
         tries += 1
     return 0 if tries >= 4 else count
+
+
+@njit(cache=True)
+def expand_segment(
+    c0,
+    h0,
+    x0,
+    f0,
+    s,
+    goal_c,
+    goal_r,
+    SA,
+    bA,
+    yawA,
+    SG,
+    bG,
+    tm,
+    n_max,
+    gain,
+    vmax,
+    turn_r,
+    vrev,
+    eps,
+    out_c,
+    out_h,
+    out_x,
+    out_f,
+):  # pragma: no cover - compiled
+    """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
+
+    The centre follows ``c' = gain (s - c)`` with speed limit ``vmax``, discretised at the
+    cycle. With UGVs and ``turn_r > 0`` it moves along its heading ``h``, turning toward
+    the sample with curvature at most ``1 / turn_r`` (x, y are the centre's first two
+    coordinates, as in the ground formations); when driving forward gives no node, the
+    segment backs up instead (speed limit ``vrev``), like a car manoeuvring out of a
+    dead end. Every cycle the team is propagated in closed loop (w = 0) and, if feasible
+    and the references are in W_free (against the parent's floors ``f0``, see
+    :func:`ratchet_ok`), a node (centre, heading, team state, floors) is written.
+    Stops at the first infeasible step, when the centre reaches the sample (``eps``), or
+    when it enters the goal disc (``goal_c``, ``goal_r`` on the first two coordinates).
+    The segment is then trimmed back to its last node from which the safety action is
+    feasible (:func:`safe_stop`).
+    """
+    dubins = SG.shape[0] > 0 and turn_r > 0.0
+    args = (c0, h0, x0, f0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain)
+    m = _segment(*args, vmax, turn_r, vrev, dubins, False, eps, out_c, out_h, out_x, out_f)
+    if m == 0 and dubins and vrev > 0.0:
+        m = _segment(*args, vmax, turn_r, vrev, dubins, True, eps, out_c, out_h, out_x, out_f)
+    return m
 
 
 @njit(cache=True)
