@@ -18,7 +18,6 @@ from mrptree.formation import Formation, build_formation
 from mrptree.scenario import Scenario, Stage
 from mrptree.team import Team
 
-
 TURN_RADIUS_FACTOR = 1.5
 """Default radius of a car formation's centre path, in minimum turning radii of its cars:
 headroom for the tracking law (pure pursuit lags, and needs steering left to correct)."""

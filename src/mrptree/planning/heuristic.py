@@ -78,7 +78,9 @@ class GeodesicHeuristic(EuclideanHeuristic):
             m = free[i0:i1, j0:j1] & free[i0 + di : i1 + di, j0 + dj : j1 + dj]
             rows.append(idx[i0:i1, j0:j1][m])
             cols.append(idx[i0 + di : i1 + di, j0 + dj : j1 + dj][m])
-            pair_cost = 0.5 * (cell_cost[i0:i1, j0:j1] + cell_cost[i0 + di : i1 + di, j0 + dj : j1 + dj])
+            a_cost = cell_cost[i0:i1, j0:j1]
+            b_cost = cell_cost[i0 + di : i1 + di, j0 + dj : j1 + dj]
+            pair_cost = 0.5 * (a_cost + b_cost)
             w.append(self.res * float(np.hypot(di, dj)) * pair_cost[m])
         r = np.concatenate(rows)
         c = np.concatenate(cols)

@@ -57,7 +57,17 @@ def run_scripted(
     stage = plan_stages(team)[0]
     f = stage.formation
     tm = team.kernel_tuple(stage.activeA, stage.activeG)
-    h = GeodesicHeuristic(f, tm, stage.goal_c, stage.goal_r_tree)
+    pl = scenario.planner
+    h = GeodesicHeuristic(
+        f,
+        tm,
+        stage.goal_c,
+        stage.goal_r_tree,
+        clearance_m=pl.heuristic_clearance_m,
+        clearance_weight=pl.heuristic_clearance_weight,
+        narrow_m=pl.heuristic_narrow_m,
+        narrow_cost=pl.heuristic_narrow_cost,
+    )
     x0 = team.initial_states()
     pa = np.array([x0[t][:3] for t in stage.activeA]).reshape(-1, 3)
     pg = np.array([x0[t][:2] for t in stage.activeG]).reshape(-1, 2)
