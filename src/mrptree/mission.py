@@ -67,8 +67,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
         activeG: list[int] = []
         uav_groups = []
         ugv_groups = []
-        turn_radius = 0.0
-        reverse_speed = np.inf
+        turn_radii: list[float] = []
+        reverse_speeds: list[float] = []
         for g in groups:
             members = [t for t, i in enumerate(team.order) if sc.robots[i].group == g.name]
             (activeA if g.type == "uav" else activeG).extend(members)
@@ -82,9 +82,9 @@ def plan_stages(team: Team) -> list[StagePlan]:
                 else:
                     r_min = max(team.params[t].min_turning_radius_m for t in members)
                     r_turn = TURN_RADIUS_FACTOR * r_min
-                turn_radius = max(turn_radius, r_turn)
+                turn_radii.append(r_turn)
                 v_rev = min(team.controllers[t].cparams.max_reverse_speed_m_s for t in members)
-                reverse_speed = min(reverse_speed, REVERSE_SPEED_FACTOR * v_rev)
+                reverse_speeds.append(REVERSE_SPEED_FACTOR * v_rev)
         speed = min(g.speed_m_s for g in groups)
         gain = min(g.gain_1_s for g in groups)
         form = build_formation(
@@ -95,8 +95,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
             speed=speed,
             gain=gain,
             sample_altitude=st.sample_altitude_m,
-            turn_radius=turn_radius,
-            reverse_speed=float(reverse_speed) if np.isfinite(reverse_speed) else 0.0,
+            turn_radius=max(turn_radii, default=0.0),
+            reverse_speed=min(reverse_speeds, default=0.0),
         )
         r_tree = max(st.goal.radius_m - form.radius - 0.5, 0.25 * st.goal.radius_m)
         out.append(

@@ -352,7 +352,6 @@ def _segment(
     vmax,
     turn_r,
     vrev,
-    dubins,
     rev,
     eps,
     out_c,
@@ -363,6 +362,7 @@ def _segment(
     """One segment of :func:`expand_segment`, forward or (``rev``) backing up."""
     nA = SA.shape[0]
     nG = SG.shape[0]
+    dubins = nG > 0 and turn_r > 0.0
     nS = nA + nG + 3
     D = c0.shape[0]
     cycle = tm[10][6]
@@ -489,11 +489,10 @@ def expand_segment(
     The segment is then trimmed back to its last node from which the safety action is
     feasible (:func:`safe_stop`).
     """
-    dubins = SG.shape[0] > 0 and turn_r > 0.0
     args = (c0, h0, x0, f0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain)
-    m = _segment(*args, vmax, turn_r, vrev, dubins, False, eps, out_c, out_h, out_x, out_f)
-    if m == 0 and dubins and vrev > 0.0:
-        m = _segment(*args, vmax, turn_r, vrev, dubins, True, eps, out_c, out_h, out_x, out_f)
+    m = _segment(*args, vmax, turn_r, vrev, False, eps, out_c, out_h, out_x, out_f)
+    if m == 0 and SG.shape[0] > 0 and turn_r > 0.0 and vrev > 0.0:
+        m = _segment(*args, vmax, turn_r, vrev, True, eps, out_c, out_h, out_x, out_f)
     return m
 
 
