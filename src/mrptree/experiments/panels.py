@@ -13,7 +13,8 @@ Fig. 4 (six):
       as the UAV arrives (the title says both times);
   (d) rescue begins: the team leaving in air-ground formation, the periodic snapshot
       nearest 25 % of the way from the start of the rescue to the tree reaching its goal
-      (or 10 s into the rescue);
+      (or 10 s into the rescue when the tree never reaches it), so (d) never comes after
+      (e);
   (e) second goal: the tree reaches the rescue goal;
   (f) mission complete (or end of run).
 
@@ -93,9 +94,16 @@ def select_panels(
                 first,
             )
         if s_end is not None:
-            t_d = s_end + (0.25 * (tree2 - s_end) if tree2 is not None and tree2 > s_end else 10.0)
+            if tree2 is not None and tree2 >= s_end:
+                t_d = s_end + 0.25 * (tree2 - s_end)  # before (e), however soon that is
+            else:
+                t_d = s_end + 10.0
+            begins = _find(snaps, f"{names[1]} begins")
+            near = _nearest(snaps, t_d, stage=1)
+            if begins is not None and (near is None or (tree2 is not None and near["t_s"] > tree2)):
+                near = begins  # the tree reached the goal too soon for a later snapshot
             d = _as(
-                _nearest(snaps, t_d, stage=1) or _find(snaps, f"{names[1]} begins"),
+                near,
                 f"{names[1]} begins",
                 last,
             )
