@@ -184,7 +184,11 @@ class Agent:
         self._reset_root(team_x, tick)
 
     def remove_robots(
-        self, robot_ids: list[int], states_by_id: dict[int, np.ndarray], tick: int
+        self,
+        robot_ids: list[int],
+        states_by_id: dict[int, np.ndarray],
+        tick: int,
+        k_team: int | None = None,
     ) -> None:
         """Remove failed robots from the team (a rule every survivor applies identically).
 
@@ -196,6 +200,8 @@ class Agent:
         dead = {int(i) for i in robot_ids} - set(self.removed)
         if not dead:
             return
+        if k_team is not None:
+            self.k = min(self.k, int(k_team))
         self.removed = sorted(set(self.removed) | dead)
         sc0 = self._original_scenario
         keep = [i for i in range(len(sc0.robots)) if i not in self.removed]
@@ -568,3 +574,17 @@ class Agent:
                 return path
             tree.remove_subtree(steps[bad])
         return [tree.root]
+
+    # -- temporary (replaced by the Agent reshaping) --
+    def best_path(self) -> list[int]:
+        w = self.team.scenario.planner.path_time_weight * self.stage.formation.speed * self.cycle_s
+        best = self.tree.best_node(w)
+        return self.tree.path_to(best) if best >= 0 else []
+
+    def predictions(self) -> list[np.ndarray | None]:
+        return self._unpack(self.tree.X[self.tree.root].copy())
+
+    def set_budget(self, n: int) -> None:
+        self.budget = int(n)
+
+    k_clamps = 0

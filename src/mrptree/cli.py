@@ -27,6 +27,7 @@ err = Console(stderr=True)
 
 
 class Planners(str, Enum):
+    auto = "auto"
     per_robot = "per-robot"
     shared = "shared"
 
@@ -121,8 +122,13 @@ def run(
     seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
     alpha: Annotated[float | None, typer.Option(help="correction gain of Eq. 21 (0 = off)")] = None,
     planners: Annotated[
-        Planners, typer.Option(help="one planner per robot, or one shared")
-    ] = Planners.per_robot,
+        Planners,
+        typer.Option(
+            help="one planner per robot, one shared planner for the team, or auto: shared "
+            "when every robot has the same sample budget (then both give the same run, "
+            "tested over whole missions), else per-robot"
+        ),
+    ] = Planners.auto,
     noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
     max_duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
@@ -134,38 +140,59 @@ def run(
         raise typer.Exit(2)
     sc = _load(scenario, **overrides)
     from mrptree.runlog import save_run
-    from mrptree.sim.run import MissionRunner
+    from mrptree.sim.run import MissionRunner, shared_is_exact
 
-    runner = MissionRunner(
-        sc, seed=seed, alpha=alpha, planners=planners.value, max_duration_s=max_duration
-    )
-    with _progress(f"{sc.name} ({planners.value})") as prog:
+    mode = planners.value
+    if mode == "auto":
+        mode = "shared" if shared_is_exact(sc) else "per-robot"
+        err.print(
+            f"planners: {mode} ("
+            + (
+                "a perfect in-memory network and equal budgets: one shared planner gives "
+                "every robot's tree; --planners per-robot runs one Alg. 2 per robot)"
+                if mode == "shared"
+                else "the robots' sample budgets differ: one Alg. 2 per robot)"
+            ),
+            highlight=False,
+        )
+    runner = MissionRunner(sc, seed=seed, alpha=alpha, planners=mode, max_duration_s=max_duration)
+    with _progress(f"{sc.name} ({mode})") as prog:
         task = prog.add_task("run", total=runner.max_ticks)
         res = runner.run(progress=lambda k, n: prog.update(task, completed=k))
     s = res.summary
-    save_run(out, s, res.log, res.snapshots)
+    save_run(out, s.to_dict(), res.log, res.snapshots)
     if plots:
         from mrptree.viz.plots import top_view, view_3d
 
         title = (
-            f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s['seed']}, "
-            f"alpha {s['alpha']}, {'complete' if s['mission_complete'] else 'incomplete'} "
-            f"at {s['completion_time_s'] or s['cycles'] * sc.timing.cycle_s:.1f} s"
+            f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s.seed}, "
+            f"alpha {s.alpha}, {'complete' if s.mission_complete else 'incomplete'} "
+            f"at {s.completion_time_s or s.cycles * sc.timing.cycle_s:.1f} s"
         )
         top_view(sc, res.log, res.snapshots[-1], out / "top_view.png", title)
         view_3d(sc, res.log, out / "view_3d.png", title)
-    stages = ", ".join(f"{st['name']} {st['reached_at_s']} s" for st in s["stages"])
+    console.print(one_line_result(s, str(out)), highlight=False)
+    raise typer.Exit(0 if s.mission_complete else 1)
+
+
+def one_line_result(s, where: str) -> str:
+    """The line ``mrptree run`` and ``mrptree launch`` print at the end of a run."""
+    stages = ", ".join(
+        f"{st.name} {'not reached' if st.reached_at_s is None else f'{st.reached_at_s} s'}"
+        for st in s.stages
+    )
     status = (
-        "[green]mission complete[/]" if s["mission_complete"] else "[red]mission NOT complete[/]"
+        f"[green]mission complete[/] in {s.completion_time_s} s"
+        if s.mission_complete
+        else f"[red]mission NOT complete[/] ({s.end_reason} after {s.cycles} cycles)"
     )
-    console.print(
-        f"{status} in {s['completion_time_s']} s ({stages}); collisions {s['collisions']}, "
-        f"min separation {s['min_separation_m']} m, safety actions {s['safety_actions']}, "
-        f"prediction error {s['mean_prediction_error_m']} m, fingerprint mismatches "
-        f"{s['fingerprint_mismatches']} -> {out}",
-        highlight=False,
+    c = s.collisions
+    return (
+        f"{status} ({stages}); contacts {c.obstacle}, G violations {c.inter_robot}, "
+        f"min separation {s.min_separation_m} m, safety actions {s.safety_actions}, "
+        f"prediction error {s.mean_prediction_error_m} m, fingerprint mismatches "
+        f"{s.network.fingerprint_mismatches} -> {where}"
     )
-    raise typer.Exit(0 if s["mission_complete"] else 1)
 
 
 def _register_optional_commands() -> None:

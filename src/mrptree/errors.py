@@ -28,3 +28,7 @@ class MessageError(MrptreeError, ValueError):
 
 class PlannerError(MrptreeError, RuntimeError):
     """The planner reached a state it cannot continue from."""
+
+
+class ConfigurationError(MrptreeError, ValueError):
+    """Options that cannot go together or are out of range (e.g. of a runner or an agent)."""

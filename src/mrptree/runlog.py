@@ -17,7 +17,13 @@ stage              (T,)            mission stage index
 safety             (T,)            a safety action was applied
 tree_nodes         (T,)            nodes in the (first) agent's tree
 k_team             (T,)            agreed sample index
-cycle_ms           (T,)            mean wall time of one agent's Alg. 2 iteration
+cycle_ms           (T,)            mean wall time of one agent's Alg. 2 iteration (ms)
+plan_ms            (T,)            of which before the expansion (ms; 0: did not run)
+expand_ms          (T,)            of which the expansion, Alg. 1 (ms)
+fingerprint        (T, n) uint64   committed tree fingerprint of each robot's agent after
+                                   the tick (team order; shared planner: the same in all
+                                   columns; 0 where absent)
+alive              (T, n) bool     the robot's agent ran that tick
 snap{i}_centres    (m, D)          tree snapshot i: node formation centres
 snap{i}_parents    (m,)            parent index within the snapshot (-1: root)
 snap{i}_path       (p, D)          best path of snapshot i
@@ -32,8 +38,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-TIMING_KEYS = ("mean_cycle_ms", "max_cycle_ms", "wall_time_s", "mean_expand_ms", "mean_plan_ms")
 
 
 def save_run(
@@ -74,8 +78,3 @@ def load_run(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
             }
         )
     return data, snaps
-
-
-def comparable(summary: dict[str, Any]) -> dict[str, Any]:
-    """The summary without its wall-clock timing fields (for determinism checks)."""
-    return {k: v for k, v in summary.items() if k not in TIMING_KEYS}

@@ -16,7 +16,6 @@ The run stops when every robot is inside the last goal region (mission complete)
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -25,26 +24,46 @@ from typing import Any
 
 import numpy as np
 
-from mrptree.agent import Agent, CycleResult
+from mrptree.agent import Agent
+from mrptree.errors import ConfigurationError
 from mrptree.net.messages import MessageGuard, TeamMessage, encode
 from mrptree.net.transport import MemoryBus
 from mrptree.scenario import Scenario
 from mrptree.sim.world_sim import WorldSim
+from mrptree.summary import NetworkSummary, RunSummary, build_summary
 from mrptree.team import Team
+from mrptree.tick import Snapshotter, TickCore, TickOutcome
 
-TIMING_FIELDS = ("mean_cycle_ms", "max_cycle_ms", "wall_time_s", "mean_expand_ms", "mean_plan_ms")
+LOG_KEYS = (
+    "t",
+    "true_uav",
+    "true_ugv",
+    "meas_uav",
+    "meas_ugv",
+    "ref_uav",
+    "ref_ugv",
+    "pred_uav",
+    "pred_ugv",
+    "stage",
+    "safety",
+    "tree_nodes",
+    "k_team",
+    "cycle_ms",
+    "plan_ms",
+    "expand_ms",
+    "fingerprint",
+    "alive",
+)
 
 
 @dataclass
 class RunResult:
-    summary: dict[str, Any]
+    """What :func:`run_mission` returns: the summary, the run-log arrays, the snapshots."""
+
+    summary: RunSummary
     log: dict[str, np.ndarray]
     snapshots: list[dict[str, Any]] = field(default_factory=list)
     agents: list[Agent] = field(default_factory=list)
-
-
-def _in_region(p: np.ndarray, c: np.ndarray, r: float) -> bool:
-    return bool(np.hypot(p[0] - c[0], p[1] - c[1]) <= r)
 
 
 class MissionRunner:
@@ -80,9 +99,9 @@ class MissionRunner:
             round((max_duration_s or scenario.timing.max_duration_s) / self.cycle_s)
         )
         if planners not in ("per-robot", "shared"):
-            raise ValueError("planners must be 'per-robot' or 'shared'")
+            raise ConfigurationError("planners must be 'per-robot' or 'shared'")
         if planners == "shared" and (loss > 0 or delay_s > 0 or reorder):
-            raise ValueError(
+            raise ConfigurationError(
                 "the shared planner shortcut assumes a perfect network (no loss/delay)"
             )
         self.planners = planners
@@ -108,14 +127,25 @@ class MissionRunner:
             MessageGuard(self.team_id, key, team.state_sizes, team.order[t])
             for t in range(len(self.endpoints))
         ]
-        self.snapshot_every = int(round(snapshot_every_s / self.cycle_s)) if snapshot_every_s else 0
+        last = scenario.mission.stages[-1]
+        every = int(round(snapshot_every_s / self.cycle_s)) if snapshot_every_s else 0
+        self.snapshotter = Snapshotter(
+            self.agents[0], [st.name for st in scenario.mission.stages], every
+        )
+        self.cores = [
+            TickCore(
+                a,
+                np.asarray(last.goal.center_m),
+                last.goal.radius_m,
+                resync=resync,
+                snapshots=self.snapshotter if i == 0 else None,
+            )
+            for i, a in enumerate(self.agents)
+        ]
         self.messages = 0
         self.message_bytes = 0
-        self.fp_mismatches = 0
-        self.late: Counter = Counter()
-        self.missing: Counter = Counter()
+        self.disagreement_ticks = 0
         self.tamper = tamper
-        self.resync = resync
         self.scheduled = dict(events or {})
 
     def set_extra_obstacles(self, boxes: np.ndarray) -> None:
@@ -132,16 +162,12 @@ class MissionRunner:
         return own if own is not None else sc.planner.samples_per_cycle
 
     # -- one tick -------------------------------------------------------------------------
-    def _exchange(self, tick: int, meas: list[np.ndarray]) -> list[CycleResult]:
-        team = self.team
-        if self.planners == "shared":
-            return [self.agents[0].cycle(tick, list(meas), [])]
+    def _publish(self, tick: int, meas: list[np.ndarray]) -> None:
         now = tick * self.cycle_s
-        self.bus.advance(now)
         for t, (agent, ep) in enumerate(zip(self.agents, self.endpoints, strict=True)):
             msg = TeamMessage(
                 team_id=self.team_id,
-                robot_id=team.order[t],
+                robot_id=self.team.order[t],
                 tick=tick,
                 k=agent.k,
                 state=meas[t],
@@ -153,249 +179,177 @@ class MissionRunner:
             self.message_bytes += len(data)
             ep.publish(data)
         self.bus.advance(now)
-        results = []
-        for t, (agent, ep, guard) in enumerate(
-            zip(self.agents, self.endpoints, self.guards, strict=True)
-        ):
-            team_meas: list[np.ndarray | None] = [None] * team.n
-            team_meas[t] = meas[t]
-            ks = []
-            for raw in ep.receive():
-                m = guard.accept(raw)
-                if m is None or m.kind != "state":
-                    continue
-                j = team.team_index(m.robot_id)
-                if m.tick != tick:
-                    self.late[t] += 1
-                    continue
-                st_j = np.asarray(m.state)
-                if self.tamper is not None:
-                    st_j = self.tamper(tick, t, j, st_j)
-                team_meas[j] = st_j
-                ks.append(m.k)
-                prev = agent.fp_history.get(tick - 1)
-                if prev is not None and m.fingerprint != prev:
-                    self.fp_mismatches += 1
-                    if self.resync:
-                        agent.request_resync(tick)
-            self.missing[t] += sum(x is None for x in team_meas)
-            results.append(agent.cycle(tick, team_meas, ks))
-        return results
+
+    def _receive(self, t: int, tick: int) -> dict[int, np.ndarray]:
+        """Robot ``t``'s messages of ``tick`` (late ones go to the core's late check)."""
+        core, ep, guard = self.cores[t], self.endpoints[t], self.guards[t]
+        on_time = []
+        for raw in ep.receive():
+            m = guard.accept(raw)
+            if m is None or m.kind != "state":
+                continue
+            if m.tick != tick:
+                core.accept_late(tick, m)
+            else:
+                on_time.append(m)
+        core.accept(tick, on_time)
+        received = {}
+        for m in on_time:
+            st = np.asarray(m.state)
+            if self.tamper is not None:
+                st = self.tamper(tick, t, self.team.team_index(m.robot_id), st)
+            received[m.robot_id] = st
+        return received
+
+    def _tick(self, tick: int, meas: list[np.ndarray]) -> list[TickOutcome]:
+        if self.planners == "shared":
+            return [self.cores[0].step(tick, meas, {})]
+        self.bus.advance(tick * self.cycle_s)
+        self._publish(tick, meas)
+        return [
+            core.step(tick, meas[t], self._receive(t, tick)) for t, core in enumerate(self.cores)
+        ]
+
+    def _references(self, outs: list[TickOutcome]) -> tuple[np.ndarray, np.ndarray]:
+        """Each robot's own slice of its agent's references (the shared planner's all)."""
+        nA = self.team.nA
+        if self.planners == "shared":
+            return outs[0].result.refA.copy(), outs[0].result.refG.copy()
+        refA = np.zeros((nA, 4))
+        refG = np.zeros((self.team.nG, 3))
+        for t, o in enumerate(outs):
+            if t < nA:
+                refA[t] = o.result.refA[t]
+            else:
+                refG[t - nA] = o.result.refG[t - nA]
+        return refA, refG
+
+    def _record(
+        self, logs: dict[str, list], tick: int, meas, true, outs, refs, cycle_ms: float
+    ) -> None:
+        nA, nG, n = self.team.nA, self.team.nG, self.team.n
+        r0 = outs[0].result
+        logs["t"].append(tick * self.cycle_s)
+        logs["true_uav"].append(np.array(true[:nA]).reshape(nA, 12))
+        logs["true_ugv"].append(np.array(true[nA:]).reshape(nG, 5))
+        logs["meas_uav"].append(np.array(meas[:nA]).reshape(nA, 12))
+        logs["meas_ugv"].append(np.array(meas[nA:]).reshape(nG, 5))
+        logs["ref_uav"].append(refs[0])
+        logs["ref_ugv"].append(refs[1])
+        pu = np.full((nA, 12), np.nan)
+        pg = np.full((nG, 5), np.nan)
+        for t, p in enumerate(r0.prediction):
+            if p is not None:
+                if t < nA:
+                    pu[t] = p
+                else:
+                    pg[t - nA] = p
+        logs["pred_uav"].append(pu)
+        logs["pred_ugv"].append(pg)
+        logs["stage"].append(r0.stage)
+        logs["safety"].append(any(o.result.safety for o in outs))
+        logs["tree_nodes"].append(self.agents[0].tree.n_alive)
+        logs["k_team"].append(r0.k_team)
+        logs["cycle_ms"].append(cycle_ms)
+        logs["plan_ms"].append(float(np.mean([o.result.plan_ms for o in outs])))
+        logs["expand_ms"].append(float(np.mean([o.result.expand_ms for o in outs])))
+        fps = [a.fp_history[tick] for a in self.agents]
+        self.disagreement_ticks += len(set(fps)) > 1
+        logs["fingerprint"].append(np.array(fps * n if len(fps) == 1 else fps, dtype=np.uint64))
+        logs["alive"].append(np.ones(n, dtype=bool))
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
-        team = self.team
-        sc = self.scenario
-        nA, nG = team.nA, team.nG
-        last = sc.mission.stages[-1]
-        goal_c = np.asarray(last.goal.center_m)
-        goal_r = last.goal.radius_m
-        T = self.max_ticks
-        logs: dict[str, list] = {
-            k: []
-            for k in (
-                "t",
-                "true_uav",
-                "true_ugv",
-                "meas_uav",
-                "meas_ugv",
-                "ref_uav",
-                "ref_ugv",
-                "pred_uav",
-                "pred_ugv",
-                "stage",
-                "safety",
-                "tree_nodes",
-                "k_team",
-                "cycle_ms",
-            )
-        }
-        snapshots: list[dict[str, Any]] = []
-        pred_err: list[float] = []
-        pred_err_true: list[float] = []
-        track_err: list[float] = []
+        logs: dict[str, list] = {k: [] for k in LOG_KEYS}
         complete_tick: int | None = None
         t_wall = time.perf_counter()
-        lead = self.agents[0]
-        self._snap(snapshots, lead, 0, "initial configuration", None)
-        last_stage = 0
+        T = self.max_ticks
         for tick in range(T):
             if tick in self.scheduled:
                 self.scheduled[tick](self)
             meas = self.sim.measured()
             true = self.sim.true_states()
             c0 = time.perf_counter()
-            results = self._exchange(tick, meas)
-            cyc_ms = 1e3 * (time.perf_counter() - c0) / len(results)
-            refA = np.zeros((nA, 4))
-            refG = np.zeros((nG, 3))
-            if self.planners == "shared":
-                refA[:] = results[0].refA
-                refG[:] = results[0].refG
-            else:
-                for t, r in enumerate(results):
-                    if t < nA:
-                        refA[t] = r.refA[t]
-                    else:
-                        refG[t - nA] = r.refG[t - nA]
-            r0 = results[0]
-            if r0.stage != last_stage:
-                self._snap(
-                    snapshots, lead, tick, f"{sc.mission.stages[r0.stage].name} begins", None
-                )
-                last_stage = r0.stage
-            for i_st in lead.tree_reached:
-                lbl = f"tree reaches goal of {sc.mission.stages[i_st].name}"
-                if not any(s["label"] == lbl for s in snapshots):
-                    self._snap(snapshots, lead, tick, lbl, None)
-            if self.snapshot_every and tick % self.snapshot_every == 0 and tick:
-                self._snap(snapshots, lead, tick, f"t = {tick * self.cycle_s:.1f} s", None)
-            # prediction error over robots in the tree
-            for t, p in enumerate(r0.prediction):
-                if p is None:
-                    continue
-                d = 3 if t < nA else 2
-                pred_err.append(float(np.linalg.norm(p[:d] - meas[t][:d])))
-                pred_err_true.append(float(np.linalg.norm(p[:d] - true[t][:d])))
-            for t in range(team.n):
-                ref = refA[t] if t < nA else refG[t - nA]
-                d = 3 if t < nA else 2
-                track_err.append(float(np.linalg.norm(ref[:d] - true[t][:d])))
-            logs["t"].append(tick * self.cycle_s)
-            logs["true_uav"].append(np.array(true[:nA]).reshape(nA, 12))
-            logs["true_ugv"].append(np.array(true[nA:]).reshape(nG, 5))
-            logs["meas_uav"].append(np.array(meas[:nA]).reshape(nA, 12))
-            logs["meas_ugv"].append(np.array(meas[nA:]).reshape(nG, 5))
-            logs["ref_uav"].append(refA.copy())
-            logs["ref_ugv"].append(refG.copy())
-            pu = np.full((nA, 12), np.nan)
-            pg = np.full((nG, 5), np.nan)
-            for t, p in enumerate(r0.prediction):
-                if p is not None:
-                    if t < nA:
-                        pu[t] = p
-                    else:
-                        pg[t - nA] = p
-            logs["pred_uav"].append(pu)
-            logs["pred_ugv"].append(pg)
-            logs["stage"].append(r0.stage)
-            logs["safety"].append(any(r.safety for r in results))
-            logs["tree_nodes"].append(lead.tree.n_alive)
-            logs["k_team"].append(r0.k_team)
-            logs["cycle_ms"].append(cyc_ms)
-            if r0.arrived and all(_in_region(m, goal_c, goal_r) for m in meas):
+            outs = self._tick(tick, meas)
+            cyc_ms = 1e3 * (time.perf_counter() - c0) / len(outs)
+            refs = self._references(outs)
+            self._record(logs, tick, meas, true, outs, refs, cyc_ms)
+            if outs[0].complete:
                 complete_tick = tick
                 break
-            self.sim.run_cycle(refA, refG)
+            self.sim.run_cycle(*refs)
             if progress is not None:
                 progress(tick + 1, T)
         wall = time.perf_counter() - t_wall
-        self._snap(
-            snapshots,
-            lead,
-            len(logs["t"]) - 1,
-            "mission complete" if complete_tick is not None else "end of run",
-            None,
-        )
+        self.snapshotter.final(len(logs["t"]) - 1, complete_tick is not None)
         log = {k: np.asarray(v) for k, v in logs.items()}
-        summary = self._summary(log, complete_tick, pred_err, pred_err_true, track_err, wall)
-        return RunResult(summary=summary, log=log, snapshots=snapshots, agents=self.agents)
-
-    def _snap(self, snaps: list, agent: Agent, tick: int, label: str, _unused: Any) -> None:
-        tree = agent.tree
-        snap = tree.snapshot()
-        best = tree.best_node(
-            agent.team.scenario.planner.path_time_weight
-            * agent.stage.formation.speed
-            * agent.cycle_s
-        )
-        path = tree.path_to(best) if best >= 0 else []
-        snaps.append(
-            {
-                "tick": int(tick),
-                "t_s": tick * self.cycle_s,
-                "label": label,
-                "stage": agent.stage_index,
-                "centres": snap["centres"],
-                "parents": snap["parents"],
-                "path": tree.C[path].copy() if path else np.zeros((0, tree.dim)),
-            }
+        summary = self._summary(log, complete_tick, wall)
+        return RunResult(
+            summary=summary, log=log, snapshots=self.snapshotter.snapshots, agents=self.agents
         )
 
-    def _summary(
-        self, log, complete_tick, pred_err, pred_err_true, track_err, wall
-    ) -> dict[str, Any]:
-        sc = self.scenario
-        lead = self.agents[0]
-        stages = []
-        for i, st in enumerate(sc.mission.stages):
-            reached = lead.stage_reached.get(i)
-            tr = lead.tree_reached.get(i)
-            stages.append(
-                {
-                    "name": st.name,
-                    "tree_reached_at_s": None if tr is None else round(tr * self.cycle_s, 3),
-                    "reached_at_s": None if reached is None else round(reached * self.cycle_s, 3),
-                }
-            )
-        sim = self.sim
-        minsep = min(sim.min_sep_uav, sim.min_sep_ugv)
-        mism = self.fp_mismatches
-        fps = {a.committed_fp for a in self.agents}
-        guards_rej: Counter = Counter()
+    def _network(self) -> NetworkSummary:
+        rejected: Counter = Counter()
         for g in self.guards:
-            guards_rej.update(g.rejected)
-        cyc = np.asarray(log["cycle_ms"]) if len(log["cycle_ms"]) else np.zeros(1)
-        return {
-            "scenario": sc.name,
-            "seed": sc.seed,
-            "planners": self.planners,
-            "alpha": lead.alpha,
-            "noise_profile": sc.noise.profile,
-            "mission_complete": complete_tick is not None,
-            "completion_time_s": None
-            if complete_tick is None
-            else round(complete_tick * self.cycle_s, 3),
-            "stages": stages,
-            "collisions": {
-                "obstacle": int(sim.obstacle_collisions),
-                "inter_robot": int(sim.inter_robot_violations),
-            },
-            "collision_unit": (
-                "control steps with at least one collision / G violation, on true states"
-            ),
-            "min_separation_m": None if math.isinf(minsep) else round(minsep, 4),
-            "min_separation_uav_m": None
-            if math.isinf(sim.min_sep_uav)
-            else round(sim.min_sep_uav, 4),
-            "min_separation_ugv_m": None
-            if math.isinf(sim.min_sep_ugv)
-            else round(sim.min_sep_ugv, 4),
-            "mean_prediction_error_m": round(float(np.mean(pred_err)), 5) if pred_err else None,
-            "mean_prediction_error_true_m": round(float(np.mean(pred_err_true)), 5)
-            if pred_err_true
-            else None,
-            "mean_tracking_error_m": round(float(np.mean(track_err)), 5) if track_err else None,
-            "safety_actions": int(sum(a.safety_count for a in self.agents[:1])),
-            "tree_nodes": int(lead.tree.n_alive),
-            "cycles": len(log["t"]),
-            "k_final": int(lead.k),
-            "messages": self.messages,
-            "message_bytes": self.message_bytes,
-            "messages_dropped": int(self.bus.stats.get("dropped", 0)),
-            "messages_late": int(sum(self.late.values())),
-            "messages_rejected": dict(guards_rej),
-            "fingerprint_mismatches": mism,
-            "resyncs": int(max(a.resyncs for a in self.agents)),
-            "agents_agree": len(fps) == 1,
-            "tree_fingerprint": f"{lead.committed_fp:016x}",
-            "mean_cycle_ms": round(float(cyc.mean()), 3),
-            "max_cycle_ms": round(float(cyc.max()), 3),
-            "mean_expand_ms": None,
-            "mean_plan_ms": None,
-            "wall_time_s": round(wall, 3),
-        }
+            rejected.update(g.rejected)
+        return NetworkSummary(
+            messages=self.messages,
+            message_bytes=self.message_bytes,
+            messages_dropped=int(self.bus.stats.get("dropped", 0)),
+            messages_late=sum(c.late for c in self.cores),
+            messages_recovered=0,
+            messages_rejected=dict(rejected),
+            fingerprint_mismatches=sum(c.fp_mismatches for c in self.cores),
+            late_fingerprint_mismatches=sum(c.late_fp_mismatches for c in self.cores),
+            resyncs=max(a.resyncs for a in self.agents),
+            k_clamps=max(a.k_clamps for a in self.agents),
+            fingerprint_disagreement_ticks=self.disagreement_ticks,
+            agents_agree=len({a.committed_fp for a in self.agents}) == 1,
+        )
+
+    def _summary(self, log: dict[str, np.ndarray], complete_tick: int | None, wall: float):
+        lead = self.agents[0]
+        sim = self.sim
+        return build_summary(
+            scenario=self.scenario,
+            planners=self.planners,
+            alpha=lead.alpha,
+            log=log,
+            complete_tick=complete_tick,
+            end_reason="complete" if complete_tick is not None else "max_duration",
+            tree_reached=lead.tree_reached,
+            stage_reached=lead.stage_reached,
+            safety=sim.safety.counts(),
+            safety_actions=lead.safety_count,
+            tree_nodes=lead.tree.n_alive,
+            k_final=lead.k,
+            fingerprint=lead.committed_fp,
+            network=self._network(),
+            wall_s=wall,
+        )
 
 
-def run_mission(scenario: Scenario, **kwargs: Any) -> RunResult:
-    progress = kwargs.pop("progress", None)
-    return MissionRunner(scenario, **kwargs).run(progress=progress)
+def run_mission(
+    scenario: Scenario,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    **options: Any,
+) -> RunResult:
+    """Run a whole mission in this process (``options``: those of :class:`MissionRunner`).
+
+    >>> from mrptree import load_scenario, run_mission
+    >>> res = run_mission(load_scenario("sar_1uav_4ugv"), planners="shared", max_duration_s=1)
+    >>> res.summary.cycles
+    10
+    """
+    return MissionRunner(scenario, **options).run(progress=progress)
+
+
+def shared_is_exact(scenario: Scenario) -> bool:
+    """Whether the shared planner gives every robot's tree on a perfect network.
+
+    True when every robot expands the same number of samples per cycle; then one planner for
+    the team and one per robot build the same trees (tests/test_shared_equivalence.py checks
+    whole missions, stage switches and safety resets included).
+    """
+    pl = scenario.planner.samples_per_cycle
+    return len({pl if r.samples_per_cycle is None else r.samples_per_cycle for r in scenario.robots}) == 1

@@ -125,7 +125,7 @@ def run_scripted(
             np.hypot(final[:, 0] - stage.goal_c[0], final[:, 1] - stage.goal_c[1]) <= stage.goal_r
         )
     )
-    minsep = min(sim.min_sep_uav, sim.min_sep_ugv)
+    minsep = min(sim.safety.min_sep_uav, sim.safety.min_sep_ugv)
     summary = {
         "scenario": scenario.name,
         "seed": scenario.seed,
@@ -134,8 +134,8 @@ def run_scripted(
         "goal_reached": reached,
         "duration_s": round(T * cyc, 3),
         "collisions": {
-            "obstacle": int(sim.obstacle_collisions),
-            "inter_robot": int(sim.inter_robot_violations),
+            "obstacle": int(sim.safety.obstacle_steps),
+            "inter_robot": int(sim.safety.inter_robot_steps),
         },
         "min_separation_m": None if not np.isfinite(minsep) else round(float(minsep), 4),
         "mean_tracking_error_m": round(float(np.mean(track)), 5) if track else None,

@@ -27,6 +27,7 @@ from mrptree.control.car import car_control
 from mrptree.control.quadrotor import quad_control
 from mrptree.models.car import car_rk4
 from mrptree.models.quadrotor import quad_rk4
+from mrptree.summary import SafetyCounts
 from mrptree.team import Team
 from mrptree.world import min_pair_distance, point_free2, point_free3, sweep_violations
 
@@ -55,7 +56,7 @@ def _substep(xA, mA, refA, PA, KA, CA, wind, xG, mG, refG, PG, CG, dt):  # pragm
 
 
 @njit(cache=True)
-def _collisions(xA, xG, radA, radG, boxes3, boxes2, size, rhoA, rhoG):  # pragma: no cover
+def collisions(xA, xG, radA, radG, boxes3, boxes2, size, rhoA, rhoG):  # pragma: no cover
     hitA = 0
     for i in range(xA.shape[0]):
         if not point_free3(xA[i, :3], radA[i], boxes3, size):
@@ -77,6 +78,62 @@ def _collisions(xA, xG, radA, radG, boxes3, boxes2, size, rhoA, rhoG):  # pragma
         vg, _ = sweep_violations(pg, rhoG, 2, True, False)
         dg = min_pair_distance(pg, 2)
     return hitA + hitG, va + vg, da, dg
+
+
+class SafetyMonitor:
+    """Contacts and G violations on true states, counted per control step.
+
+    One instance per run: :class:`WorldSim` feeds it every control step; the launcher feeds
+    it the robots' logged true states (only the robots alive at that step).
+    """
+
+    def __init__(self, team: Team) -> None:
+        w = team.world
+        sc = team.scenario
+        self._size = np.ascontiguousarray(w.size, dtype=np.float64)
+        self._rho = (float(sc.constraints.uav_rho_m), float(sc.constraints.ugv_rho_m))
+        self._ground_clearance = float(w.ground_clearance_m)
+        self._base = (np.asarray(w.obstacles), np.asarray(w.ground_obstacles))
+        self.set_extra_obstacles(np.zeros((0, 6)))
+        self.obstacle_steps = 0
+        self.inter_robot_steps = 0
+        self.min_sep_uav = math.inf
+        self.min_sep_ugv = math.inf
+        self.control_steps = 0
+
+    def set_extra_obstacles(self, boxes: np.ndarray) -> None:
+        extra = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
+        self._b3 = np.ascontiguousarray(np.vstack([self._base[0], extra]), dtype=np.float64)
+        ground = extra[extra[:, 2] < self._ground_clearance]
+        self._b2 = np.ascontiguousarray(np.vstack([self._base[1], ground]), dtype=np.float64)
+
+    def observe(self, xA: np.ndarray, xG: np.ndarray, radA: np.ndarray, radG: np.ndarray) -> None:
+        """One control step: true states (nA', 12), (nG', 5) and the robots' body radii."""
+        hits, viol, da, dg = collisions(
+            np.ascontiguousarray(xA, dtype=np.float64),
+            np.ascontiguousarray(xG, dtype=np.float64),
+            np.ascontiguousarray(radA, dtype=np.float64),
+            np.ascontiguousarray(radG, dtype=np.float64),
+            self._b3,
+            self._b2,
+            self._size,
+            self._rho[0],
+            self._rho[1],
+        )
+        self.obstacle_steps += int(hits > 0)
+        self.inter_robot_steps += int(viol > 0)
+        self.min_sep_uav = min(self.min_sep_uav, float(da))
+        self.min_sep_ugv = min(self.min_sep_ugv, float(dg))
+        self.control_steps += 1
+
+    def counts(self) -> SafetyCounts:
+        return SafetyCounts(
+            obstacle_steps=self.obstacle_steps,
+            inter_robot_steps=self.inter_robot_steps,
+            min_sep_uav_m=self.min_sep_uav,
+            min_sep_ugv_m=self.min_sep_ugv,
+            control_steps=self.control_steps,
+        )
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -117,23 +174,12 @@ class WorldSim:
         self._pk = (PA, KA, CA, PG, CG)
         self._radA = radA
         self._radG = radG
-        w = team.world
-        self._world = (
-            np.ascontiguousarray(w.obstacles),
-            np.ascontiguousarray(w.ground_obstacles),
-            np.ascontiguousarray(w.size),
-        )
-        self._rho = (sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m)
+        self.safety = SafetyMonitor(team)
         self.mA = self.xA.copy()
         self.mG = self.xG.copy()
         rA, rG = self._raw()
         self.mA[:] = rA
         self.mG[:] = rG
-        self.obstacle_collisions = 0
-        self.inter_robot_violations = 0
-        self.min_sep_uav = math.inf
-        self.min_sep_ugv = math.inf
-        self.steps = 0
 
     # -- noise ----------------------------------------------------------------------------
     def _draw_block(self) -> None:
@@ -210,13 +256,7 @@ class WorldSim:
 
     def set_extra_obstacles(self, boxes: np.ndarray) -> None:
         """Obstacles that appear during the run (counted for collisions like the map)."""
-        w = self.team.world
-        extra = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
-        b3 = np.ascontiguousarray(np.vstack([w.obstacles, extra]))
-        b2 = np.ascontiguousarray(
-            np.vstack([w.ground_obstacles, extra[extra[:, 2] < w.ground_clearance_m]])
-        )
-        self._world = (b3, b2, self._world[2])
+        self.safety.set_extra_obstacles(boxes)
 
     # -- public ---------------------------------------------------------------------------
     def measured(self) -> list[np.ndarray]:
@@ -231,7 +271,6 @@ class WorldSim:
         PA, KA, CA, PG, CG = self._pk
         refA = np.ascontiguousarray(refA, dtype=np.float64).reshape(self.team.nA, 4)
         refG = np.ascontiguousarray(refG, dtype=np.float64).reshape(self.team.nG, 3)
-        b3, b2, size = self._world
         for _ in range(self.substeps):
             _substep(
                 self.xA,
@@ -249,11 +288,4 @@ class WorldSim:
                 self.dt,
             )
             self._filter()
-            hits, viol, da, dg = _collisions(
-                self.xA, self.xG, self._radA, self._radG, b3, b2, size, self._rho[0], self._rho[1]
-            )
-            self.obstacle_collisions += int(hits > 0)
-            self.inter_robot_violations += int(viol > 0)
-            self.min_sep_uav = min(self.min_sep_uav, float(da))
-            self.min_sep_ugv = min(self.min_sep_ugv, float(dg))
-            self.steps += 1
+            self.safety.observe(self.xA, self.xG, self._radA, self._radG)

@@ -1,0 +1,275 @@
+"""The summary of a run: one typed, frozen record built in one place for every path.
+
+:class:`RunSummary` is what ``mrptree run`` (the in-process :class:`~mrptree.sim.run.MissionRunner`)
+and ``mrptree launch`` (one process per robot, merged by :func:`~mrptree.net.launch.merge_logs`)
+write to ``summary.json`` (:meth:`RunSummary.to_dict`). Both paths hand the same inputs to
+:func:`build_summary`: the run-log arrays (:mod:`mrptree.runlog` layout), the safety counts on
+true states, the lead agent's view (stages, tree, k) and the network counters; the errors and
+timings are computed from the arrays here and nowhere else, so the two summaries cannot drift.
+
+Layout of ``summary.json`` (keys of :meth:`RunSummary.to_dict`): the fields of
+:class:`RunSummary` in order; ``stages`` a list of :class:`StageSummary`, ``collisions`` a
+:class:`Collisions`, ``network`` a :class:`NetworkSummary` and ``launch`` a
+:class:`LaunchSection` (``null`` for in-process runs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "COLLISION_UNIT",
+    "Collisions",
+    "LaunchSection",
+    "NetworkSummary",
+    "RunSummary",
+    "SafetyCounts",
+    "StageSummary",
+    "build_summary",
+    "prediction_and_tracking_errors",
+]
+
+COLLISION_UNIT = "control steps with at least one collision / G violation, on true states"
+TIMING_FIELDS = ("mean_cycle_ms", "max_cycle_ms", "mean_plan_ms", "mean_expand_ms", "wall_time_s")
+"""Wall-clock fields: the only ones two identical runs may differ in."""
+
+
+@dataclass(frozen=True)
+class StageSummary:
+    name: str
+    tree_reached_at_s: float | None
+    """Mission time at which a node of the tree first reached the stage goal."""
+    reached_at_s: float | None
+    """Mission time at which the tree root (the team's plan) reached the stage goal."""
+
+
+@dataclass(frozen=True)
+class Collisions:
+    obstacle: int
+    """Control steps with at least one robot body in an obstacle (true states)."""
+    inter_robot: int
+    """Control steps with at least one G violation (true states)."""
+
+
+@dataclass(frozen=True)
+class SafetyCounts:
+    """What the world (or the merged true states) measured: input of :func:`build_summary`."""
+
+    obstacle_steps: int
+    inter_robot_steps: int
+    min_sep_uav_m: float
+    min_sep_ugv_m: float
+    control_steps: int
+
+
+@dataclass(frozen=True)
+class NetworkSummary:
+    """Messages and agreement of the agents' trees (zero/true for the shared planner)."""
+
+    messages: int
+    """State messages published."""
+    message_bytes: int
+    messages_dropped: int
+    """State messages lost (in-process: lost copies per receiver; launch: lost publishes)."""
+    messages_late: int
+    """State messages that arrived after their tick (still fingerprint-checked)."""
+    messages_recovered: int
+    """Lost state messages stood in for by a liveness heartbeat (launch only)."""
+    messages_rejected: dict[str, int]
+    """Dropped by the message guards, by reason."""
+    fingerprint_mismatches: int
+    """Messages whose fingerprint differed from the receiver's tree of that tick."""
+    late_fingerprint_mismatches: int
+    """Of those, mismatches found on late messages."""
+    resyncs: int
+    """Team tree resets after a mismatch (largest count of one agent)."""
+    k_clamps: int
+    """Cycles in which k_team was raised to the root's k (largest count of one agent)."""
+    fingerprint_disagreement_ticks: int
+    """Ticks after which the live agents' committed trees were not all equal."""
+    agents_agree: bool
+    """All agents ended with the same tree."""
+    publishes_dropped: int | None = None
+    """Every lost publish, heartbeats and byes included (launch only)."""
+
+
+@dataclass(frozen=True)
+class LaunchSection:
+    """What only a one-process-per-robot run has."""
+
+    lead_robot: int | None
+    control_steps: int
+    dead: list[dict[str, Any]]
+    per_robot: dict[str, Any]
+    kills: list[dict[str, Any]] = field(default_factory=list)
+    recorder: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    scenario: str
+    seed: int
+    planners: str
+    """``per-robot`` (one Alg. 2 per robot) or ``shared`` (one planner for the team)."""
+    alpha: float | None
+    noise_profile: str
+    mission_complete: bool
+    completion_time_s: float | None
+    end_reason: str
+    """``complete``, ``max_duration``, or how a launched run ended otherwise."""
+    stages: tuple[StageSummary, ...]
+    collisions: Collisions
+    min_separation_m: float | None
+    min_separation_uav_m: float | None
+    min_separation_ugv_m: float | None
+    mean_prediction_error_m: float | None
+    """|x_hat - x| of the lead agent's predictions against the measured states (m)."""
+    mean_prediction_error_true_m: float | None
+    mean_tracking_error_m: float | None
+    """|r - x| of the applied references against the true states (m)."""
+    safety_actions: int | None
+    tree_nodes: int | None
+    cycles: int
+    k_final: int | None
+    tree_fingerprint: str | None
+    network: NetworkSummary
+    mean_cycle_ms: float
+    max_cycle_ms: float
+    mean_plan_ms: float | None
+    """Alg. 2 steps before the expansion (communication update to the applied reference)."""
+    mean_expand_ms: float | None
+    """Alg. 1 expansion of the cycle."""
+    wall_time_s: float | None
+    collision_unit: str = COLLISION_UNIT
+    launch: LaunchSection | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON layout of ``summary.json``."""
+        return dataclasses.asdict(self)
+
+    def comparable(self) -> dict[str, Any]:
+        """:meth:`to_dict` without the wall-clock fields (for determinism checks)."""
+        d = self.to_dict()
+        for k in TIMING_FIELDS:
+            d.pop(k)
+        if d["launch"] is not None:
+            d["launch"] = {k: v for k, v in d["launch"].items() if k not in ("per_robot", "recorder")}
+        return d
+
+
+def _r(x: float, nd: int) -> float | None:
+    return None if math.isinf(x) or math.isnan(x) else round(float(x), nd)
+
+
+def _mean(xs: np.ndarray, nd: int) -> float | None:
+    return round(float(np.mean(xs)), nd) if xs.size else None
+
+
+def prediction_and_tracking_errors(
+    log: Mapping[str, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per (tick, robot) errors from the run-log arrays (NaN rows are left out).
+
+    Returns the prediction error against the measured states, against the true states
+    (position: 3D for UAVs, 2D for UGVs) and the tracking error |r - x_true|.
+    """
+    pe: list[np.ndarray] = []
+    pt: list[np.ndarray] = []
+    te: list[np.ndarray] = []
+    for kind, d in (("uav", 3), ("ugv", 2)):
+        pred = np.asarray(log[f"pred_{kind}"])[..., :d]
+        meas = np.asarray(log[f"meas_{kind}"])[..., :d]
+        true = np.asarray(log[f"true_{kind}"])[..., :d]
+        ref = np.asarray(log[f"ref_{kind}"])[..., :d]
+        ok = ~np.isnan(pred).any(axis=-1) & ~np.isnan(meas).any(axis=-1)
+        pe.append(np.linalg.norm(pred - meas, axis=-1)[ok])
+        pt.append(np.linalg.norm(pred - true, axis=-1)[ok])
+        okt = ~np.isnan(ref).any(axis=-1) & ~np.isnan(true).any(axis=-1)
+        te.append(np.linalg.norm(ref - true, axis=-1)[okt])
+    return np.concatenate(pe), np.concatenate(pt), np.concatenate(te)
+
+
+def _stages(
+    names: Sequence[str], tree_reached: Mapping[int, int], reached: Mapping[int, int], cycle_s: float
+) -> tuple[StageSummary, ...]:
+    def at(d: Mapping[int, int], i: int) -> float | None:
+        return None if d.get(i) is None else round(d[i] * cycle_s, 3)
+
+    return tuple(
+        StageSummary(name=n, tree_reached_at_s=at(tree_reached, i), reached_at_s=at(reached, i))
+        for i, n in enumerate(names)
+    )
+
+
+def build_summary(
+    *,
+    scenario: Any,
+    planners: str,
+    alpha: float | None,
+    log: Mapping[str, np.ndarray],
+    complete_tick: int | None,
+    end_reason: str,
+    tree_reached: Mapping[int, int],
+    stage_reached: Mapping[int, int],
+    safety: SafetyCounts,
+    safety_actions: int | None,
+    tree_nodes: int | None,
+    k_final: int | None,
+    fingerprint: int | None,
+    network: NetworkSummary,
+    wall_s: float | None,
+    launch: LaunchSection | None = None,
+) -> RunSummary:
+    """The one place a :class:`RunSummary` is made (see the module docstring).
+
+    ``log`` is in the :mod:`mrptree.runlog` layout and must have ``plan_ms`` and ``expand_ms``
+    next to ``cycle_ms`` (0 where nothing ran); ``tree_reached``/``stage_reached`` map a stage
+    index to a tick; ``fingerprint`` is the lead agent's final committed tree.
+    """
+    sc = scenario
+    cycle_s = sc.timing.cycle_s
+    pe, pt, te = prediction_and_tracking_errors(log)
+    cyc = np.asarray(log["cycle_ms"], dtype=np.float64)
+    ran = cyc > 0
+    cyc_ran = cyc[ran] if ran.any() else np.zeros(1)
+    plan = np.asarray(log["plan_ms"], dtype=np.float64)[ran]
+    expand = np.asarray(log["expand_ms"], dtype=np.float64)[ran]
+    minsep = min(safety.min_sep_uav_m, safety.min_sep_ugv_m)
+    return RunSummary(
+        scenario=sc.name,
+        seed=int(sc.seed),
+        planners=planners,
+        alpha=None if alpha is None else float(alpha),
+        noise_profile=sc.noise.profile,
+        mission_complete=complete_tick is not None,
+        completion_time_s=None if complete_tick is None else round(complete_tick * cycle_s, 3),
+        end_reason=end_reason,
+        stages=_stages([s.name for s in sc.mission.stages], tree_reached, stage_reached, cycle_s),
+        collisions=Collisions(
+            obstacle=int(safety.obstacle_steps), inter_robot=int(safety.inter_robot_steps)
+        ),
+        min_separation_m=_r(minsep, 4),
+        min_separation_uav_m=_r(safety.min_sep_uav_m, 4),
+        min_separation_ugv_m=_r(safety.min_sep_ugv_m, 4),
+        mean_prediction_error_m=_mean(pe, 5),
+        mean_prediction_error_true_m=_mean(pt, 5),
+        mean_tracking_error_m=_mean(te, 5),
+        safety_actions=None if safety_actions is None else int(safety_actions),
+        tree_nodes=None if tree_nodes is None else int(tree_nodes),
+        cycles=len(log["t"]),
+        k_final=None if k_final is None else int(k_final),
+        tree_fingerprint=None if fingerprint is None else f"{int(fingerprint):016x}",
+        network=network,
+        mean_cycle_ms=round(float(cyc_ran.mean()), 3),
+        max_cycle_ms=round(float(cyc_ran.max()), 3),
+        mean_plan_ms=_mean(plan, 3),
+        mean_expand_ms=_mean(expand, 3),
+        wall_time_s=None if wall_s is None else round(wall_s, 3),
+        launch=launch,
+    )

@@ -1,0 +1,228 @@
+"""The tick core: one agent's step of the mission loop, the same for every way of running it.
+
+:class:`TickCore` wraps one :class:`~mrptree.agent.Agent` (one robot's Alg. 2, or the shared
+planner) and does, every tick, what both the in-process
+:class:`~mrptree.sim.run.MissionRunner` and the one-process-per-robot
+:class:`~mrptree.net.agent_proc.AgentProcess` must do alike:
+
+1. :meth:`TickCore.accept` takes the peers' state reports of this tick (anything with
+   ``robot_id``, ``tick``, ``k``, ``state``, ``fingerprint``, e.g. a
+   :class:`~mrptree.net.messages.TeamMessage`): each updates the peer's last known k and its
+   fingerprint is checked against this agent's tree of the previous tick (a mismatch is counted
+   and requests a resync, determinism rule 4). :meth:`TickCore.accept_late` does the same for a
+   report that arrives after its tick: its fingerprint is checked against the agent's history
+   *for that tick*, so a divergence is never silent, and a late k still counts as the peer's last
+   known k when it is the newest one;
+2. :meth:`TickCore.step` runs ``Agent.cycle`` with ``k_others`` = the last known k of *every*
+   live peer (determinism rule 6: a conservative lower bound; a peer whose report is missing this
+   tick keeps its older, smaller k instead of dropping out of the minimum, which would lift
+   k_team above the team's true minimum), then the completion check (the plan has arrived and
+   every robot's state of this tick, as received, is in the last goal region; a missing report
+   cannot confirm completion) and the snapshots (:class:`Snapshotter`).
+
+What is logged and how the reference reaches the body differ between the paths and stay
+with them; the summary of a run is built by :func:`mrptree.summary.build_summary` for both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mrptree.agent import Agent, CycleResult
+
+__all__ = ["Snapshotter", "StateReport", "TickCore", "TickOutcome", "tree_snapshot"]
+
+Snapshot = dict[str, Any]
+"""A tree snapshot in the :mod:`mrptree.runlog` layout: ``tick``, ``t_s``, ``label``,
+``stage``, ``centres`` (m, D), ``parents`` (m,), ``path`` (p, D)."""
+
+
+class StateReport(Protocol):
+    """What the tick core reads of a peer's broadcast (a ``TeamMessage`` is one)."""
+
+    @property
+    def robot_id(self) -> int: ...
+    @property
+    def tick(self) -> int: ...
+    @property
+    def k(self) -> int: ...
+    @property
+    def state(self) -> np.ndarray: ...
+    @property
+    def fingerprint(self) -> int: ...
+
+
+def tree_snapshot(agent: Agent, tick: int, label: str) -> Snapshot:
+    """The agent's tree and the best path it follows (the path-time weighted one)."""
+    tree = agent.tree
+    snap = tree.snapshot()
+    path = agent.best_path()
+    return {
+        "tick": int(tick),
+        "t_s": tick * agent.cycle_s,
+        "label": label,
+        "stage": int(agent.stage_index),
+        "centres": snap["centres"],
+        "parents": snap["parents"],
+        "path": tree.C[path].copy() if path else np.zeros((0, tree.dim)),
+    }
+
+
+class Snapshotter:
+    """Takes tree snapshots at the key moments of a run (and every ``every_ticks``, if > 0).
+
+    Key moments: the initial configuration, each stage's beginning, the first time the tree
+    reaches each stage's goal, and the end of the run.
+    """
+
+    def __init__(self, agent: Agent, stage_names: list[str], every_ticks: int = 0) -> None:
+        self.agent = agent
+        self.names = stage_names
+        self.every = int(every_ticks)
+        self.snapshots: list[Snapshot] = []
+        self._stage = 0
+        self._reached: set[int] = set()
+        self.take(0, "initial configuration")
+
+    def take(self, tick: int, label: str) -> None:
+        self.snapshots.append(tree_snapshot(self.agent, tick, label))
+
+    def after_cycle(self, tick: int, stage: int) -> None:
+        if stage != self._stage:
+            self.take(tick, f"{self.names[stage]} begins")
+            self._stage = stage
+        for i in list(self.agent.tree_reached):
+            if i not in self._reached:
+                self._reached.add(i)
+                self.take(tick, f"tree reaches goal of {self.names[i]}")
+        if self.every and tick and tick % self.every == 0:
+            self.take(tick, f"t = {tick * self.agent.cycle_s:.1f} s")
+
+    def final(self, tick: int, complete: bool) -> None:
+        self.take(tick, "mission complete" if complete else "end of run")
+
+
+@dataclass(frozen=True)
+class TickOutcome:
+    result: CycleResult
+    team_meas: list[np.ndarray | None]
+    """The team-order states the cycle ran on (None: not received, predicted)."""
+    missing: list[int]
+    """Robot ids whose report was missing."""
+    complete: bool
+
+
+class TickCore:
+    """One agent's per-tick step (see the module docstring).
+
+    Parameters
+    ----------
+    agent : Agent
+    goal_c, goal_r : centre (x, y) and radius of the last stage's goal region
+    resync : bool
+        Request a team reset on a fingerprint mismatch (off only to observe divergence).
+    snapshots : Snapshotter, optional
+        Where this agent's snapshots go (the lead agent of a run has one).
+    """
+
+    def __init__(
+        self,
+        agent: Agent,
+        goal_c: np.ndarray,
+        goal_r: float,
+        *,
+        resync: bool = True,
+        snapshots: Snapshotter | None = None,
+    ) -> None:
+        self.agent = agent
+        self.goal_c = np.asarray(goal_c, dtype=np.float64)
+        self.goal_r = float(goal_r)
+        self.resync = resync
+        self.snapshots = snapshots
+        own = None if agent.robot is None else agent.ids[agent.robot]
+        self.own_id = own
+        # every agent starts from the same initial expansion (checked in the handshake);
+        # the shared planner has no peers
+        peers = [] if own is None else [i for i in agent.ids if i != own]
+        self.last_k: dict[int, int] = dict.fromkeys(peers, agent.k)
+        self._k_tick: dict[int, int] = dict.fromkeys(self.last_k, -1)
+        self.fp_mismatches = 0
+        self.late_fp_mismatches = 0
+        self.late = 0
+
+    # -- 1. communication update -----------------------------------------------------------
+    def _note(self, m: StateReport, tick: int) -> None:
+        p = int(m.robot_id)
+        if p not in self.last_k:  # removed or unknown: not a live peer
+            return
+        if m.tick >= self._k_tick[p]:
+            self._k_tick[p] = int(m.tick)
+            self.last_k[p] = int(m.k)
+        prev = self.agent.fp_history.get(int(m.tick) - 1)
+        if prev is not None and int(m.fingerprint) != prev:
+            self.fp_mismatches += 1
+            if m.tick < tick:
+                self.late_fp_mismatches += 1
+            if self.resync:
+                self.agent.request_resync(tick)
+
+    def accept(self, tick: int, reports: Iterable[StateReport]) -> None:
+        """The live peers' reports of ``tick`` (in a deterministic order)."""
+        for m in reports:
+            self._note(m, tick)
+
+    def accept_late(self, tick: int, m: StateReport) -> None:
+        """A report of an earlier tick that arrived while this agent is at ``tick``."""
+        self.late += 1
+        self._note(m, tick)
+
+    def remove_peers(
+        self, dead: list[int], states_by_id: Mapping[int, np.ndarray], tick: int
+    ) -> None:
+        """Apply the agreed removal of ``dead`` at ``tick`` (survivors' states of ``tick``).
+
+        Every survivor expands the same samples in the reset, so their k agree afterwards.
+        """
+        k_team = min([self.agent.k, *(self.last_k[p] for p in self.last_k)])
+        self.agent.remove_robots(dead, dict(states_by_id), tick, k_team=k_team)
+        for p in dead:
+            self.last_k.pop(p, None)
+            self._k_tick.pop(p, None)
+        for p in self.last_k:
+            self.last_k[p] = self.agent.k
+
+    # -- 2. Alg. 2, completion, snapshots ----------------------------------------------------
+    def step(
+        self, tick: int, own_meas: list[np.ndarray] | np.ndarray, received: Mapping[int, Any]
+    ) -> TickOutcome:
+        """Run the agent's cycle at ``tick``.
+
+        ``own_meas`` is the own measured state (a robot's agent), or the list of every robot's
+        measured state in team order (the shared planner). ``received`` maps a peer's robot id
+        to the state it reported for ``tick``.
+        """
+        agent = self.agent
+        ids = agent.ids
+        if agent.robot is None:
+            team_meas: list[np.ndarray | None] = [np.asarray(x) for x in own_meas]
+        else:
+            team_meas = [None] * len(ids)
+            team_meas[agent.robot] = np.asarray(own_meas)
+            for p, st in received.items():
+                if p in self.last_k:
+                    team_meas[ids.index(p)] = np.asarray(st)
+        missing = [ids[j] for j, x in enumerate(team_meas) if x is None]
+        res = agent.cycle(tick, team_meas, list(self.last_k.values()))
+        complete = bool(res.arrived) and all(
+            x is not None
+            and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
+            for x in team_meas
+        )
+        if self.snapshots is not None:
+            self.snapshots.after_cycle(tick, res.stage)
+        return TickOutcome(result=res, team_meas=team_meas, missing=missing, complete=complete)
