@@ -178,8 +178,8 @@ def test_geodesic_field_prefers_a_wide_detour_to_a_keyhole():
 
 def _clean_run(seed: int) -> tuple[int, bool, int, int]:
     s = MissionRunner(load_scenario("sar_1uav_4ugv"), seed=seed, planners="shared").run().summary
-    c = s["collisions"]
-    return seed, bool(s["mission_complete"]), int(c["obstacle"]), int(c["inter_robot"])
+    c = s.collisions
+    return seed, bool(s.mission_complete), int(c.obstacle), int(c.inter_robot)
 
 
 @pytest.mark.slow
@@ -195,6 +195,6 @@ def test_fig4_mission_19_of_20_seeds_complete_without_collisions():
 @pytest.mark.slow
 def test_24_robot_mission_completes_without_collisions():
     s = MissionRunner(load_scenario("sar_8uav_16ugv"), planners="shared").run().summary
-    assert s["mission_complete"]
-    assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
-    assert s["min_separation_m"] >= 1.0
+    assert s.mission_complete
+    assert (s.collisions.obstacle, s.collisions.inter_robot) == (0, 0)
+    assert s.min_separation_m >= 1.0

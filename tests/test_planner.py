@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from mrptree.agent import Agent
-from mrptree.runlog import comparable
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team
 
@@ -26,7 +25,7 @@ def test_noise_free_prediction_is_exact(sar1_quiet):
     pg, tg = L["pred_ugv"][:, :, :2], L["true_ugv"][:, :, :2]
     mg = ~np.isnan(pg)
     assert mg.sum() > 0 and np.array_equal(pg[mg], tg[mg])
-    assert res.summary["mean_prediction_error_m"] == 0.0
+    assert res.summary.mean_prediction_error_m == 0.0
 
 
 def test_two_agents_given_the_same_messages_build_identical_trees(sar1):
@@ -52,13 +51,13 @@ def test_agents_with_different_budgets_agree_on_every_tree(sar1):
     budgets = {0: 7, 1: 20, 2: 13, 3: 31, 4: 9}
     r = MissionRunner(sar1, planners="per-robot", budgets=budgets, max_duration_s=12.0)
     res = r.run()
-    assert res.summary["fingerprint_mismatches"] == 0
+    assert res.summary.network.fingerprint_mismatches == 0
     hist = [a.fp_history for a in r.agents]
-    assert len(hist[0]) == res.summary["cycles"]
+    assert len(hist[0]) == res.summary.cycles
     for h in hist[1:]:
         assert h == hist[0]
     # the team expands at the pace of the slowest robot (k_team rule)
-    assert res.log["k_team"][-1] == sar1.planner.initial_samples + 7 * (res.summary["cycles"] - 1)
+    assert res.log["k_team"][-1] == sar1.planner.initial_samples + 7 * (res.summary.cycles - 1)
 
 
 def test_fingerprint_mismatch_is_detected(sar1):
@@ -72,7 +71,7 @@ def test_fingerprint_mismatch_is_detected(sar1):
 
     r = MissionRunner(sar1, planners="per-robot", max_duration_s=4.0, tamper=tamper, resync=False)
     res = r.run()
-    assert res.summary["fingerprint_mismatches"] > 0
+    assert res.summary.network.fingerprint_mismatches > 0
     h0, h2 = r.agents[0].fp_history, r.agents[2].fp_history
     assert all(h0[t] == h2[t] for t in range(bad_tick))
     assert h0[bad_tick] != h2[bad_tick]
@@ -83,17 +82,17 @@ def test_shared_planner_equals_per_robot(sar1):
     b = MissionRunner(sar1, planners="per-robot", max_duration_s=20.0).run()
     for key in ("true_uav", "true_ugv", "ref_uav", "ref_ugv", "tree_nodes", "k_team"):
         np.testing.assert_array_equal(a.log[key], b.log[key])
-    assert a.summary["tree_fingerprint"] == b.summary["tree_fingerprint"]
-    assert b.summary["agents_agree"] and b.summary["fingerprint_mismatches"] == 0
-    assert b.summary["messages"] == 5 * b.summary["cycles"]
+    assert a.summary.tree_fingerprint == b.summary.tree_fingerprint
+    assert b.summary.network.agents_agree and b.summary.network.fingerprint_mismatches == 0
+    assert b.summary.network.messages == 5 * b.summary.cycles
 
 
 def test_same_seed_gives_identical_summary(sar1):
     a = MissionRunner(sar1, planners="shared", max_duration_s=15.0).run().summary
     b = MissionRunner(sar1, planners="shared", max_duration_s=15.0).run().summary
-    assert comparable(a) == comparable(b)
+    assert a.comparable() == b.comparable()
     c = MissionRunner(sar1, planners="shared", seed=99, max_duration_s=15.0).run().summary
-    assert c["tree_fingerprint"] != a["tree_fingerprint"]
+    assert c.tree_fingerprint != a.tree_fingerprint
 
 
 def test_trees_identical_across_processes(sar1):
@@ -104,14 +103,14 @@ def test_trees_identical_across_processes(sar1):
         "sc = load_scenario('sar_1uav_4ugv')\n"
         "r = MissionRunner(sc, planners='shared', max_duration_s=6.0).run()\n"
         "h = [int(v) for v in r.agents[0].fp_history.values()]\n"
-        "print(json.dumps([r.summary['tree_fingerprint'], h]))\n"
+        "print(json.dumps([r.summary.tree_fingerprint, h]))\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
     ).stdout
     fp, hist = json.loads(out)
     r = MissionRunner(sar1, planners="shared", max_duration_s=6.0).run()
-    assert fp == r.summary["tree_fingerprint"]
+    assert fp == r.summary.tree_fingerprint
     assert hist == [int(v) for v in r.agents[0].fp_history.values()]
 
 
@@ -148,26 +147,26 @@ def test_safety_action_when_obstacles_block_every_path(sar1_quiet):
     inner_lo = box[:, :2].min(axis=0) + 0.5 + 0.3
     inner_hi = box[:, 3:5].max(axis=0) - 0.5 - 0.3
     assert (tu >= inner_lo).all() and (tu <= inner_hi).all()  # never touched the walls
-    assert res.summary["collisions"] == {"obstacle": 0, "inter_robot": 0}
-    assert res.summary["stages"][0]["reached_at_s"] is not None  # recovered and went on
+    assert (res.summary.collisions.obstacle, res.summary.collisions.inter_robot) == (0, 0)
+    assert res.summary.stages[0].reached_at_s is not None  # recovered and went on
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.1])
 def test_alpha_zero_and_positive_both_run(sar1, alpha):
     res = MissionRunner(sar1, planners="shared", alpha=alpha, max_duration_s=40.0).run()
     s = res.summary
-    assert s["alpha"] == alpha
-    assert s["stages"][0]["reached_at_s"] is not None
-    assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
+    assert s.alpha == alpha
+    assert s.stages[0].reached_at_s is not None
+    assert (s.collisions.obstacle, s.collisions.inter_robot) == (0, 0)
 
 
 @pytest.mark.slow
 def test_bundled_mission_completes_without_collisions(sar1):
     res = MissionRunner(sar1, planners="shared").run()
     s = res.summary
-    assert s["mission_complete"]
-    assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
-    assert all(st["reached_at_s"] is not None for st in s["stages"])
+    assert s.mission_complete
+    assert (s.collisions.obstacle, s.collisions.inter_robot) == (0, 0)
+    assert all(st.reached_at_s is not None for st in s.stages)
 
 
 def test_mismatch_is_recovered_by_resync(sar1):
@@ -179,9 +178,9 @@ def test_mismatch_is_recovered_by_resync(sar1):
 
     r = MissionRunner(sar1, planners="per-robot", max_duration_s=6.0, tamper=tamper)
     res = r.run()
-    assert res.summary["fingerprint_mismatches"] > 0
-    assert res.summary["resyncs"] >= 1
+    assert res.summary.network.fingerprint_mismatches > 0
+    assert res.summary.network.resyncs >= 1
     last = max(r.agents[0].fp_history)
     # after the resync every agent holds the same tree again
     assert len({a.fp_history[last] for a in r.agents}) == 1
-    assert res.summary["agents_agree"]
+    assert res.summary.network.agents_agree

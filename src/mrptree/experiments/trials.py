@@ -65,8 +65,8 @@ def mission_trial(params: dict[str, Any]) -> dict[str, Any]:
         snapshot_every_s=float(params.get("snapshot_every_s", 1.0)) if panels else 0.0,
     )
     res = runner.run()
-    s = res.summary
-    out: dict[str, Any] = {k: s.get(k) for k in MISSION_FIELDS}
+    s = res.summary.to_dict()
+    out: dict[str, Any] = {k: s[k] for k in MISSION_FIELDS}
     out["n_uav"] = runner.team.nA
     out["n_ugv"] = runner.team.nG
     out["cycle_s"] = runner.cycle_s
@@ -134,7 +134,7 @@ def timing_trial(params: dict[str, Any]) -> dict[str, Any]:
         "cycle_ms": [round(float(x), 4) for x in np.asarray(log["cycle_ms"])[keep]],
         "cycles_other_stage": int((~keep).sum()),
         "tree_nodes_mean": float(np.mean(log["tree_nodes"])) if len(log["tree_nodes"]) else 0.0,
-        "safety_actions": int(res.summary["safety_actions"]),
+        "safety_actions": int(res.summary.safety_actions),
         "world": params.get("world", "sar"),
         "workspace_m": list(sc.workspace.size_m),
         "cpu_count": os.cpu_count(),
