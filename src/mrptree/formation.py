@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mrptree.errors import ConfigurationError
+
 
 @dataclass(frozen=True)
 class Formation:
@@ -176,7 +178,7 @@ def build_formation(
         hi = np.array([sx - margin, sy - margin])
         weights = ((0, 2, float(nA + nG)),)
     else:
-        raise ValueError(
+        raise ConfigurationError(
             f"formation mode {mode!r} needs one moving group (got {nA} UAVs, {nG} UGVs)"
         )
     yawA = np.concatenate([np.full(g[0], g[4]) for g in uav_groups]) if nA else np.zeros(0)

@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from mrptree.control.car import CarControllerParams
 from mrptree.control.quadrotor import QuadrotorControllerParams
-from mrptree.errors import ScenarioError
+from mrptree.errors import NotFoundError, ScenarioError
 from mrptree.models.car import CarParams
 from mrptree.models.quadrotor import QuadrotorParams
 from mrptree.world import World
@@ -383,7 +383,7 @@ class Scenario(_Strict):
         for g in self.groups:
             if g.name == name:
                 return g
-        raise KeyError(name)
+        raise NotFoundError(f"no group named {name!r}")
 
     def describe(self) -> str:
         n_uav = sum(r.type == "uav" for r in self.robots)

@@ -46,6 +46,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from mrptree.errors import ConfigurationError
 from mrptree.models.car import CarParams
 from mrptree.models.quadrotor import QuadrotorParams
 from mrptree.scenario import Constraints, Scenario, load_scenario, parse_scenario
@@ -91,7 +92,9 @@ class Ring:
 def split_team(n_robots: int) -> tuple[int, int]:
     """(UAVs, UGVs): half and half, the extra robot of an odd team is a UAV."""
     if n_robots < 2:
-        raise ValueError(f"a team needs at least 2 robots (one UAV, one UGV), got {n_robots}")
+        raise ConfigurationError(
+            f"a team needs at least 2 robots (one UAV, one UGV), got {n_robots}"
+        )
     n_uav = (n_robots + 1) // 2
     return n_uav, n_robots - n_uav
 
@@ -293,15 +296,15 @@ def team_scenario(
 
     Raises
     ------
-    ValueError
+    ConfigurationError (a ValueError)
         ``n_robots < 2``, an unknown world, or a negative slack.
     """
     if world not in ("open", "sar"):
-        raise ValueError(f"world must be 'open' or 'sar', got {world!r}")
+        raise ConfigurationError(f"world must be 'open' or 'sar', got {world!r}")
     if mission not in ("search-rescue", "rescue"):
-        raise ValueError(f"mission must be 'search-rescue' or 'rescue', got {mission!r}")
+        raise ConfigurationError(f"mission must be 'search-rescue' or 'rescue', got {mission!r}")
     if slack_m < 0 or not math.isfinite(slack_m):
-        raise ValueError(f"slack_m must be a finite number >= 0, got {slack_m}")
+        raise ConfigurationError(f"slack_m must be a finite number >= 0, got {slack_m}")
     n_uav, n_ugv = split_team(int(n_robots))
     cons = Constraints()
     uav_p, ugv_p = QuadrotorParams(), CarParams()

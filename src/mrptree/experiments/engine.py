@@ -28,13 +28,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from mrptree.errors import ExperimentError
+
 DATA_FILE = "trials.jsonl"
 ERROR_FILE = "errors.jsonl"
 RUN_FILE = "runs.jsonl"
-
-
-class ExperimentError(RuntimeError):
-    """A study cannot run (bad options, missing optional dependency)."""
 
 
 @dataclass(frozen=True)

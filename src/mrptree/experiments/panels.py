@@ -29,6 +29,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from mrptree.errors import ConfigurationError
+
 
 def _periodic(snaps: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [s for s in snaps if str(s["label"]).startswith("t = ")]
@@ -67,14 +69,14 @@ def select_panels(
 ) -> list[dict[str, Any]]:
     """The panel snapshots (copies with the panel's label; see the module doc)."""
     if not snaps:
-        raise ValueError("the run recorded no snapshots")
+        raise ConfigurationError("the run recorded no snapshots")
     stages = summary["stages"]
     first, last = snaps[0], snaps[-1]
     end_label = "mission complete" if summary.get("mission_complete") else "end of run"
     names = [st["name"] for st in stages]
     s_end = stages[0].get("reached_at_s") if stages else None  # first stage complete
     if len(stages) < 2:
-        raise ValueError("the figure layouts need a two-stage mission (search, rescue)")
+        raise ConfigurationError("the figure layouts need a two-stage mission (search, rescue)")
     tree2 = stages[1].get("tree_reached_at_s")
     t_last = float(last["t_s"])
     if layout == "fig4":
@@ -138,4 +140,4 @@ def select_panels(
             c = _as(None, "rescue never began", last)
         d = _as(last, end_label, last)
         return [a, b, c, d]
-    raise ValueError(f"unknown panel layout {layout!r}; allowed: fig4, fig5")
+    raise ConfigurationError(f"unknown panel layout {layout!r}; allowed: fig4, fig5")

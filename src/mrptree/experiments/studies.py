@@ -142,13 +142,12 @@ def _load(name: str, noise: str | None):
         raise ExperimentError(str(e)) from None
 
 
-def _plt():
-    import matplotlib
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float]) -> Any:
+    """``(figure, axes)`` like ``pyplot.subplots``, without pyplot (no backend selected)."""
+    from mrptree.viz.plots import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = new_figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols)
 
 
 def _stage_time(row: dict[str, Any], i: int, key: str) -> float | None:
@@ -293,7 +292,6 @@ def analyse_figure(
         f"{meta['noise']}, shared planner"
     )
     # panels
-    plt = _plt()
     panel_png = out / f"{name}_panels.png"
     npz = _panel_dir(out, seed0) / "run.npz"
     if first is not None and _panel_ok(out, trials[0]):
@@ -311,7 +309,7 @@ def analyse_figure(
     }
     seeds = [r["params"]["seed"] for r in rows]
     # stage-time figure
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = _subplots(figsize=(7.5, 4.2))
     markers = {"tree1": "v", "stage1": "o", "tree2": "^", "complete": "s"}
     colors = {
         "tree1": "tab:orange",
@@ -339,7 +337,6 @@ def analyse_figure(
     fig.tight_layout()
     times_png = out / f"{name}_stage_times.png"
     fig.savefig(times_png, dpi=110)
-    plt.close(fig)
     res.figures.append(times_png)
     # numbers
     nums: dict[str, Any] = {"trials_planned": N, "trials_done": len(rows), "failed": len(errs)}
@@ -624,8 +621,7 @@ def analyse_timing(
         f"robots (half UAVs), {meta['trials']} trials/size, seeds {meta['seed0']}.., "
         f"{meta['budget']} samples/cycle, {meta['cycles']} cycles/stage, {jobs} job(s)"
     )
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    fig, axes = _subplots(1, 2, figsize=(11, 4.4))
     for ax, stage, col, tag in (
         (axes[0], "search", "tab:red", "(a) search stage: UAVs only"),
         (axes[1], "rescue", "tab:blue", "(b) rescue stage: UAVs + UGVs"),
@@ -667,7 +663,6 @@ def analyse_timing(
     fig.tight_layout()
     png = out / "timing.png"
     fig.savefig(png, dpi=110)
-    plt.close(fig)
     res.figures.append(png)
     # report
     lines = ["# timing: paper Fig. 6 — time of one robot's Alg. 2 iteration vs team size", ""]
@@ -991,8 +986,7 @@ def analyse_correction(
         f"{sc.name} ({team}): {nums['pairs']}/{meta['pairs']} pairs, seeds {meta['seed0']}.., "
         f"alpha {CORRECTION_ALPHA} vs 0, limit {meta['cap_s']:g} s, noise {meta['noise']}"
     )
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = _subplots(1, 2, figsize=(11, 4.2))
     _hist(
         axes[0],
         [p["err_imp"] for p in pairs if p["err_imp"] is not None],
@@ -1013,7 +1007,6 @@ def analyse_correction(
     fig.tight_layout()
     png = out / "correction.png"
     fig.savefig(png, dpi=110)
-    plt.close(fig)
     res.figures.append(png)
     n = nums["pairs"]
     pairs_paper = PAPER_FIG7["pairs"]

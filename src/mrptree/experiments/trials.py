@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from mrptree.errors import ConfigurationError, ExperimentError
+
 MISSION_FIELDS = (
     "scenario",
     "seed",
@@ -99,13 +101,13 @@ def timing_trial(params: dict[str, Any]) -> dict[str, Any]:
     try:
         from mrptree.teamgen import team_scenario
     except ImportError as e:  # pragma: no cover - the module ships with mrptree
-        raise RuntimeError(
+        raise ExperimentError(
             "the timing study needs mrptree.teamgen.team_scenario(n_robots, seed=, world=)"
         ) from e
     n = int(params["n"])
     stage = params["stage"]
     if stage not in ("search", "rescue"):
-        raise ValueError(f"stage must be 'search' or 'rescue', got {stage!r}")
+        raise ConfigurationError(f"stage must be 'search' or 'rescue', got {stage!r}")
     sc = team_scenario(
         n,
         seed=int(params["seed"]),

@@ -1,16 +1,18 @@
-"""Top views like the paper's Figs. 4-5, a 3D view, and helpers for the experiments."""
+"""Top views like the paper's Figs. 4-5, a 3D view, and helpers for the experiments.
+
+The figures are :class:`matplotlib.figure.Figure` objects drawn without pyplot, so no
+backend is selected (``matplotlib.use``) and the user's backend and pyplot state are
+left alone: ``savefig`` renders them with the Agg canvas whatever the backend.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 UAV_COLOR = "tab:red"
@@ -25,6 +27,11 @@ UGV_COLORS = [
 ]
 BASE_COLOR = "tab:blue"
 SITE_COLOR = "tab:red"
+
+
+def new_figure(**kwargs: Any) -> Figure:
+    """A figure not managed by pyplot (no backend selected; garbage-collected when unused)."""
+    return Figure(**kwargs)
 
 
 def draw_world(ax, scenario: Any) -> None:
@@ -79,7 +86,10 @@ def draw_tree(
         segs = np.stack([C[P[m], :2], C[m, :2]], axis=1)
         ax.add_collection(
             LineCollection(
-                list(segs), colors=color, linewidths=0.4, zorder=4,
+                list(segs),
+                colors=color,
+                linewidths=0.4,
+                zorder=4,
                 label="tree $T_r$ (formation centres)",
             )
         )
@@ -122,7 +132,8 @@ def top_view(
     title: str,
     path_label: str = "best path $P$",
 ) -> Path:
-    fig, ax = plt.subplots(figsize=(6.2, 7.6))
+    fig = new_figure(figsize=(6.2, 7.6))
+    ax = fig.subplots()
     draw_world(ax, scenario)
     if snap is not None:
         draw_tree(ax, snap, path_label=path_label)
@@ -131,7 +142,6 @@ def top_view(
     ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)
     return path
 
 
@@ -146,7 +156,8 @@ def panels(
     """One panel per snapshot (tree, best path, trajectories up to that time)."""
     n = len(snaps)
     nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 5.2 * nrows), squeeze=False)
+    fig = new_figure(figsize=(4.2 * ncols, 5.2 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     for k, ax in enumerate(axes.ravel()):
         if k >= n:
             ax.axis("off")
@@ -161,12 +172,11 @@ def panels(
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def view_3d(scenario: Any, log: dict[str, np.ndarray], path: Path, title: str) -> Path:
-    fig = plt.figure(figsize=(7, 6))
+    fig = new_figure(figsize=(7, 6))
     ax = fig.add_subplot(111, projection="3d")
     for o in scenario.workspace.obstacles:
         (x0, y0, z0), (x1, y1, z1) = o.min_m, o.max_m
@@ -213,5 +223,4 @@ def view_3d(scenario: Any, log: dict[str, np.ndarray], path: Path, title: str) -
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
