@@ -1,5 +1,8 @@
 """Performance benchmarks of mrptree (``mrptree bench [--quick] --out FILE.json``).
 
+Every benchmark lives in this package (the scripts in the repository's ``benchmarks/``
+folder are thin wrappers around it); nothing is loaded from the repository by path.
+
 Every measurement is its own function, callable alone, returning a JSON-ready dict:
 
 * :func:`bench_rollout` — closed-loop team rollout throughput (robot x integration step
@@ -12,7 +15,7 @@ Every measurement is its own function, callable alone, returning a JSON-ready di
 * :func:`bench_cycle` — time per Alg. 2 cycle without the expansion (``plan_ms`` of
   :meth:`Agent.cycle`: communication update, best path, lazy check, re-rooting);
 * :func:`bench_nn` — nearest-neighbour queries at 10^3..10^5 nodes
-  (``benchmarks/bench_nnindex.py``);
+  (:func:`mrptree.bench.nnindex.bench_nn_query`);
 * :func:`bytes_per_node` — storage of one tree node for a team;
 * :func:`bench_mission` — a mission of the shared planner in a subprocess: wall time
   per cycle against the cycle period (real time) and peak memory (``ru_maxrss``);
@@ -45,7 +48,15 @@ import time
 from collections.abc import Iterator, Sequence
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
+
+from mrptree.errors import BenchmarkError
+
+if TYPE_CHECKING:  # annotations only: nothing heavy at import time
+    from rich.table import Table
+
+    from mrptree.agent import CycleResult
+    from mrptree.team import Team
 
 SIZES = (2, 10, 50, 200, 1000)
 RATIO_SIZES = (100, 1000)
@@ -152,11 +163,11 @@ def one_core(enabled: bool = True) -> Iterator[int | None]:
 
 
 @lru_cache(maxsize=16)
-def _team(n: int, mission: str = "rescue", **kw: Any):
+def _team(n: int, mission: Literal["search-rescue", "rescue"] = "rescue", **kw: Any) -> Team:
     from mrptree.team import Team
     from mrptree.teamgen import team_scenario
 
-    sc = team_scenario(n, mission=mission, **kw)  # type: ignore[arg-type]
+    sc = team_scenario(n, mission=mission, **kw)
     return Team(sc)
 
 
@@ -165,7 +176,7 @@ def _median(xs: Sequence[float]) -> float:
 
 
 # -- rollout ----------------------------------------------------------------------------------
-def _rollout_setup(n: int):
+def _rollout_setup(n: int) -> tuple[Team, tuple[Any, ...], Any, Any, Any]:
     import numpy as np
 
     team = _team(n, "rescue", initial_samples=0)
@@ -426,30 +437,13 @@ def bench_cycle(n: int, *, cycles: int = 20, initial: int = 50, budget: int = 5)
 
 
 # -- nearest neighbour ------------------------------------------------------------------------
-def _bench_nnindex():
-    """``benchmarks/bench_nnindex.py`` (the repository's), or None when not found."""
-    import importlib.util
-
-    here = Path(__file__).resolve()
-    for root in (here.parents[2], Path.cwd()):
-        p = root / "benchmarks" / "bench_nnindex.py"
-        if p.is_file():
-            spec = importlib.util.spec_from_file_location("_mrptree_bench_nnindex", p)
-            assert spec is not None and spec.loader is not None
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-            return mod
-    return None
-
-
 def bench_nn(
     sizes: Sequence[int] = NN_SIZES, *, n_queries: int = 2000, dim: int = 3
 ) -> dict[str, Any]:
-    """Single nearest-neighbour query time on ``sizes`` nodes (``bench_nn_query``)."""
-    mod = _bench_nnindex()
-    if mod is None:  # pragma: no cover - installed without the repository
-        return {"available": False, "reason": "benchmarks/bench_nnindex.py not found"}
-    rows = [mod.bench_nn_query(int(s), dim=dim, n_queries=n_queries) for s in sizes]
+    """Single nearest-neighbour query time on ``sizes`` nodes (:func:`.nnindex.bench_nn_query`)."""
+    from mrptree.bench.nnindex import bench_nn_query
+
+    rows = [bench_nn_query(int(s), dim=dim, n_queries=n_queries) for s in sizes]
     return {"available": True, "dim": dim, "rows": rows}
 
 
@@ -497,7 +491,7 @@ def _run_child(
     )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise RuntimeError(
+        raise BenchmarkError(
             f"benchmark subprocess failed ({proc.returncode}):\n{proc.stderr[-4000:]}"
         )
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
@@ -521,7 +515,7 @@ def _child_mission(
     from mrptree.sim.run import MissionRunner
     from mrptree.teamgen import team_scenario
 
-    kw = {} if budget is None else {"samples_per_cycle": int(budget)}
+    kw: dict[str, Any] = {} if budget is None else {"samples_per_cycle": int(budget)}
     sc = team_scenario(n, max_duration_s=duration_s, **kw)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
@@ -533,7 +527,7 @@ def _child_mission(
     plan_ms: list[float] = []
     nodes: list[int] = []
 
-    def timed(*args: Any, **kwargs: Any):
+    def timed(*args: Any, **kwargs: Any) -> CycleResult:
         r = inner(*args, **kwargs)
         planner_ms.append(r.plan_ms + r.expand_ms)
         plan_ms.append(r.plan_ms)
@@ -654,7 +648,7 @@ def _snapshot_package(dest: Path) -> Path:
     The compile benchmark imports this frozen copy, so an edit to the working tree during
     the measurement cannot invalidate numba's cache between the cold and the warm run.
     """
-    src = Path(__file__).resolve().parent
+    src = Path(__file__).resolve().parents[1]  # the mrptree package (this is mrptree/bench)
     root = dest / "src"
     shutil.copytree(
         src,
@@ -688,7 +682,7 @@ def bench_compile(attempts: int = 2) -> dict[str, Any]:
             try:
                 cold = _run_child(_FIRST_CYCLE, env=env)
                 warm = _run_child(_FIRST_CYCLE, env=env)
-            except RuntimeError as e:
+            except BenchmarkError as e:
                 err = e
                 continue
         return {
@@ -701,7 +695,7 @@ def bench_compile(attempts: int = 2) -> dict[str, Any]:
             "imported_from_snapshot": cold["package"].startswith(str(path)),
             "attempts": attempt,
         }
-    raise RuntimeError(f"compile benchmark failed {attempts} times") from err
+    raise BenchmarkError(f"compile benchmark failed {attempts} times") from err
 
 
 def _help_command() -> list[str]:
@@ -882,7 +876,7 @@ def _fmt(v: Any, spec: str = ".3g") -> str:
     return str(v)
 
 
-def format_table(results: dict[str, Any]):
+def format_table(results: dict[str, Any]) -> Table:
     """The results as one rich Table: per team size, single measurements, targets."""
     from rich import box
     from rich.table import Table
