@@ -151,3 +151,35 @@ def test_raised_errors_are_mrptree_errors():
         select_panels([], {"stages": []}, "fig4")
     with pytest.raises(errors.ScenarioError):
         load_scenario("no_such_scenario_file.toml")
+
+
+def test_no_backend_selected_anywhere():
+    from pathlib import Path
+
+    src = Path(mrptree.__file__).parent
+    offenders = [
+        str(p.relative_to(src))
+        for p in src.rglob("*.py")
+        if "matplotlib.use(" in p.read_text(encoding="utf-8")
+        or "import matplotlib.pyplot" in p.read_text(encoding="utf-8")
+    ]
+    assert offenders == []
+
+
+def test_plotting_leaves_pyplot_and_the_backend_alone(tmp_path):
+    res = _child(
+        f"""
+        import json, sys
+        import numpy as np
+        from mrptree.scenario import load_scenario
+        from mrptree.viz.plots import top_view, view_3d
+        sc = load_scenario("sar_1uav_4ugv")
+        log = {{"true_uav": np.ones((3, 1, 12)), "true_ugv": np.ones((3, 4, 5))}}
+        top_view(sc, log, None, {str(tmp_path / "top.png")!r}, "top")
+        view_3d(sc, log, {str(tmp_path / "3d.png")!r}, "3d")
+        print(json.dumps({{"pyplot": "matplotlib.pyplot" in sys.modules}}))
+        """
+    )
+    assert res == {"pyplot": False}
+    for name in ("top.png", "3d.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

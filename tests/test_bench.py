@@ -191,3 +191,16 @@ def test_run_bench_writes_json_and_table(monkeypatch, tmp_path):
     con.print(bench.format_table(res))
     text = con.export_text()
     assert "kernel steps/s" in text and "mrptree --help" in text
+
+
+def test_benchmarks_live_in_the_package():
+    # nothing is loaded from the repository by path; the scripts wrap mrptree.bench
+    from mrptree.bench import nnindex
+
+    src = Path(bench.__file__).read_text(encoding="utf-8")
+    assert "spec_from_file_location" not in src and "bench_nnindex" not in src
+    repo_script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_nnindex.py"
+    if repo_script.is_file():
+        assert "from mrptree.bench.nnindex import" in repo_script.read_text(encoding="utf-8")
+    row = nnindex.bench_nn_query(200, n_queries=5)
+    assert row["n_nodes"] == 200 and row["query_median_us"] > 0
