@@ -128,6 +128,7 @@ def test_expected_builtin_bases():
     assert issubclass(e.ConfigurationError, ValueError)
     assert issubclass(e.ConfigurationTypeError, TypeError)
     assert issubclass(e.NotFoundError, KeyError)
+    assert issubclass(e.DataError, ValueError)
     assert issubclass(e.TransportError, RuntimeError)
     assert issubclass(e.PlannerError, RuntimeError)
     assert issubclass(e.ExperimentError, RuntimeError)
@@ -147,7 +148,7 @@ def test_raised_errors_are_mrptree_errors():
         team_scenario(2, world="moon")  # type: ignore[arg-type]
     with pytest.raises(errors.NotFoundError):
         load_scenario("sar_1uav_4ugv").group("no such group")
-    with pytest.raises(errors.ConfigurationError):
+    with pytest.raises(errors.DataError):
         select_panels([], {"stages": []}, "fig4")
     with pytest.raises(errors.ScenarioError):
         load_scenario("no_such_scenario_file.toml")

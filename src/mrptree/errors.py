@@ -25,6 +25,10 @@ class ConfigurationTypeError(MrptreeError, TypeError):
     """An argument or setting has the wrong type."""
 
 
+class DataError(MrptreeError, ValueError):
+    """Recorded data (a run log, the agents' logs, snapshots) is missing or inconsistent."""
+
+
 class ModelDimensionError(MrptreeError, ValueError):
     """An array given to a model or controller has the wrong shape."""
 
@@ -68,6 +72,7 @@ __all__ = [
     "BenchmarkError",
     "ConfigurationError",
     "ConfigurationTypeError",
+    "DataError",
     "ExperimentError",
     "MessageError",
     "MissingDependencyError",

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from mrptree.errors import ConfigurationError
+from mrptree.errors import ConfigurationError, DataError
 
 
 def _periodic(snaps: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -69,7 +69,7 @@ def select_panels(
 ) -> list[dict[str, Any]]:
     """The panel snapshots (copies with the panel's label; see the module doc)."""
     if not snaps:
-        raise ConfigurationError("the run recorded no snapshots")
+        raise DataError("the run recorded no snapshots")
     stages = summary["stages"]
     first, last = snaps[0], snaps[-1]
     end_label = "mission complete" if summary.get("mission_complete") else "end of run"
