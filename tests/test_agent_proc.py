@@ -24,8 +24,8 @@ from mrptree.net.agent_proc import (
     team_key_expr,
 )
 from mrptree.net.launch import merge_logs
-from mrptree.net.messages import TeamMessage, decode, encode
-from mrptree.net.transport import MemoryBus
+from mrptree.comm.messages import TeamMessage, decode, encode
+from mrptree.comm.transport import MemoryBus
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team

@@ -26,7 +26,7 @@ import pytest
 from mrptree.errors import MessageError
 from mrptree.net.agent_proc import load_scenario_arg, read_agent_log, team_key_expr
 from mrptree.net.launch import free_ports, launch
-from mrptree.net.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
+from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from mrptree.net.transport import FaultyTransport, MemoryBus, Transport
+from mrptree.comm.transport import FaultyTransport, MemoryBus, Transport
 
 DT = 0.1
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from mrptree.errors import MessageError
-from mrptree.net import messages as m
-from mrptree.net.messages import (
+from mrptree.comm import messages as m
+from mrptree.comm.messages import (
     MAX_PAYLOAD_BYTES,
     PROTOCOL_VERSION,
     MessageGuard,

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from mrptree.errors import MessageError
-from mrptree.net.messages import TeamMessage, decode, encode
-from mrptree.net.transport import MemoryBus, Transport
+from mrptree.comm.messages import TeamMessage, decode, encode
+from mrptree.comm.transport import MemoryBus, Transport
 from mrptree.net.zenoh_transport import ZenohTransport, handshake, zenoh_config
 
 TEAM = "t1"

@@ -7,7 +7,7 @@ planner) and does, every tick, what both the in-process
 
 1. :meth:`TickCore.accept` takes the peers' state reports of this tick (anything with
    ``robot_id``, ``tick``, ``k``, ``state``, ``fingerprint``, e.g. a
-   :class:`~mrptree.net.messages.TeamMessage`): each updates the peer's last known k and its
+   :class:`~mrptree.comm.messages.TeamMessage`): each updates the peer's last known k and its
    fingerprint is checked against this agent's tree of the previous tick (a mismatch is counted
    and requests a resync, determinism rule 4). :meth:`TickCore.accept_late` does the same for a
    report that arrives after its tick: its fingerprint is checked against the agent's history

@@ -544,7 +544,7 @@ def _child_mission(
     stopped = False
     summary: dict[str, Any] = {}
     try:
-        summary = runner.run(progress=progress).summary
+        summary = runner.run(progress=progress).summary.to_dict()
     except _WallLimit:
         stopped = True
     wall = time.perf_counter() - t_run

@@ -85,7 +85,7 @@ last tick) a few times. A peer that receives a ``bye`` of tick ``T`` does not st
 verify completion itself) ends with the others. SIGINT/SIGTERM end the agent without ``bye`` (its
 peers then treat it as failed), after the log is closed.
 
-Bad input: every payload goes through :class:`~mrptree.net.messages.MessageGuard`, which drops and
+Bad input: every payload goes through :class:`~mrptree.comm.messages.MessageGuard`, which drops and
 counts malformed, oversized, unauthenticated, stale and duplicated messages; nothing a peer sends
 can raise here.
 
@@ -132,8 +132,8 @@ import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from mrptree.agent import Agent
-    from mrptree.net.messages import TeamMessage
-    from mrptree.net.transport import Transport
+    from mrptree.comm.messages import TeamMessage
+    from mrptree.comm.transport import Transport
     from mrptree.scenario import Scenario
 
 __all__ = [
@@ -429,7 +429,7 @@ def run_agent(
         Turn SIGTERM into an orderly stop (main thread only; SIGINT already is).
     """
     from mrptree.agent import Agent
-    from mrptree.net.messages import MessageGuard
+    from mrptree.comm.messages import MessageGuard
     from mrptree.scenario import Scenario as _Scenario
     from mrptree.sim.world_sim import WorldSim
     from mrptree.team import Team
@@ -542,7 +542,7 @@ def run_agent(
         else:
             time.sleep(min(timeout_s, 0.002))
 
-    from mrptree.net.messages import TeamMessage, encode
+    from mrptree.comm.messages import TeamMessage, encode
 
     pub_lock = threading.Lock()
 
@@ -960,7 +960,7 @@ def make_transport(
     ``DROP`` (a publish must never hold up the 10 Hz loop; a lost state is recovered from the
     liveness heartbeat or predicted).
     """
-    from mrptree.net.transport import FaultyTransport
+    from mrptree.comm.transport import FaultyTransport
     from mrptree.net.zenoh_transport import ZenohTransport
 
     zt = ZenohTransport(team_key_expr(scenario_name), robot_id, listen=listen, connect=connect,

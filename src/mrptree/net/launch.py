@@ -10,7 +10,7 @@ the traffic, measures the one-way latency (same clock) and drives the kill sched
 * HMAC is on by default: a random 32-byte team key is generated and handed to the agents in the
   environment variable ``MRPTREE_TEAM_KEY`` (never on the command line, which other users can
   read). ``key=None`` runs unauthenticated.
-* Loss and delay are injected by a :class:`~mrptree.net.transport.FaultyTransport` around each
+* Loss and delay are injected by a :class:`~mrptree.comm.transport.FaultyTransport` around each
   agent's Zenoh transport, seeded per robot (:func:`~mrptree.net.agent_proc.fault_seed_for`).
   A lost publish is lost for every receiver.
 * ``kill=[(robot, seconds)]`` SIGKILLs that robot's process as soon as the recorder sees one of
@@ -135,7 +135,7 @@ def _tail(path: Path, n: int = 15) -> str:
 
 
 def _resolve_key(key: bytes | str | None) -> bytes | None:
-    from mrptree.net.messages import MIN_KEY_BYTES
+    from mrptree.comm.messages import MIN_KEY_BYTES
 
     if key is None or key is False:
         return None
@@ -219,7 +219,7 @@ def launch(
         interrupted by SIGTERM; SIGINT raises KeyboardInterrupt. Every process is stopped first.
     """
     from mrptree.net.agent_proc import fault_seed_for, load_scenario_arg, team_key_expr
-    from mrptree.net.messages import MessageError, decode
+    from mrptree.comm.messages import MessageError, decode
     from mrptree.scenario import Scenario as _Scenario
     from mrptree.team import Team
 

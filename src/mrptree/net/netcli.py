@@ -90,7 +90,7 @@ def agent(
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
     from mrptree.errors import MessageError
     from mrptree.net.agent_proc import fault_seed_for, make_transport, run_agent
-    from mrptree.net.messages import load_team_key
+    from mrptree.comm.messages import load_team_key
 
     key = None
     if not no_key:

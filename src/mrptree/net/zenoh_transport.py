@@ -42,7 +42,7 @@ The same settings can come from a JSON5 file for other Zenoh tools; the equivale
 robot above is ``{mode: "peer", listen: {endpoints: ["tcp/0.0.0.0:7447"]}, connect: {endpoints:
 [...]}, scouting: {delay: 0, multicast: {enabled: false}}}``. Open ports (TCP 7447 here) in the
 robots' firewalls. Authentication of the content is done by the team key in
-:mod:`mrptree.net.messages`, not by Zenoh.
+:mod:`mrptree.comm.messages`, not by Zenoh.
 
 Measured on loopback (eclipse-zenoh 1.10.2): opening a session with these settings takes about
 1.5 ms; with Zenoh's default ``scouting/delay`` a peer with connect endpoints waits about 500 ms
@@ -65,7 +65,7 @@ import weakref
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from mrptree.net.transport import Transport
+from mrptree.comm.transport import Transport
 
 if TYPE_CHECKING:  # pragma: no cover
     import zenoh
@@ -183,7 +183,7 @@ def _key_chunk(name: str, value: str) -> str:
 
 
 class ZenohTransport:
-    """:class:`~mrptree.net.transport.Transport` over a Zenoh session (see module docstring).
+    """:class:`~mrptree.comm.transport.Transport` over a Zenoh session (see module docstring).
 
     Received payloads are queued by the subscriber callback (a Zenoh thread) in a thread-safe
     queue of at most ``max_queue`` payloads (the oldest are dropped beyond, counted in

@@ -26,8 +26,8 @@ import numpy as np
 
 from mrptree.agent import Agent
 from mrptree.errors import ConfigurationError
-from mrptree.net.messages import MessageGuard, TeamMessage, encode
-from mrptree.net.transport import MemoryBus
+from mrptree.comm.messages import MessageGuard, TeamMessage, encode
+from mrptree.comm.transport import MemoryBus
 from mrptree.scenario import Scenario
 from mrptree.sim.world_sim import WorldSim
 from mrptree.summary import NetworkSummary, RunSummary, build_summary
