@@ -154,6 +154,8 @@ class TickCore:
         self.fp_mismatches = 0
         self.late_fp_mismatches = 0
         self.late = 0
+        self.mismatch_ticks: list[int] = []
+        """The tick of every detected mismatch (one entry per mismatching report)."""
 
     # -- 1. communication update -----------------------------------------------------------
     def _note(self, m: StateReport, tick: int) -> None:
@@ -166,6 +168,7 @@ class TickCore:
         prev = self.agent.fp_history.get(int(m.tick) - 1)
         if prev is not None and int(m.fingerprint) != prev:
             self.fp_mismatches += 1
+            self.mismatch_ticks.append(int(tick))
             if m.tick < tick:
                 self.late_fp_mismatches += 1
             if self.resync:
