@@ -1,7 +1,7 @@
 """The lazy check removes the first infeasible node of the best path and its subtree.
 
 An Agent (sar_1uav_4ugv without noise, stage 0: the UAV alone) has grown its initial
-tree. A tiny box is put (``set_extra_obstacles``) just ahead of the reference of the
+tree and run a few cycles. A tiny box is put (``set_extra_obstacles``) just ahead of the reference of the
 k-th node of the best path, inside that reference's planning radius but outside the
 radius of every earlier reference and far from the predicted states before it; so the
 k-th node is the first infeasible one of the lazy check's horizon. After one cycle
@@ -102,6 +102,9 @@ def _assert_only_node_k_is_hit(agent, path, k, box, R, L) -> None:
         assert _box_dist(pos(path[i]), box) > R + 0.2  # states lag behind the references
 
 
+WARM_TICKS = 5
+
+
 def _setup(sar1_quiet):
     team = Team(sar1_quiet)
     a = Agent(team, None)
@@ -110,6 +113,9 @@ def _setup(sar1_quiet):
     L = int(round(pl.lazy_check_s / tm.cycle_s))  # nodes the lazy check looks ahead
     assert L == 10
     R = team.params[0].radius_m + sar1_quiet.constraints.obstacle_margin_m
+    # a few quiet cycles first, so that branches hang off the start of the best path
+    for tick in range(WARM_TICKS):
+        assert not a.cycle(tick, _measurements(a), []).safety
     return a, L, R
 
 
@@ -133,14 +139,14 @@ def test_without_obstacle_the_lazy_check_removes_nothing(sar1_quiet):
     expect = {int(x) for x in tree.key[:n][keep]}
     root_key = int(tree.key[path[1]])
     k0 = a.k
-    res = a.cycle(0, _measurements(a), [])
+    res = a.cycle(WARM_TICKS, _measurements(a), [])
     assert not res.safety
     assert int(a.tree.key[a.tree.root]) == root_key
     assert _old_alive_keys(a.tree, k0) == expect
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("k", [1, 4, 7])
+@pytest.mark.parametrize("k", [1, 5, 8])
 def test_lazy_check_removes_the_first_infeasible_subtree(sar1_quiet, k):
     a, L, R = _setup(sar1_quiet)
     tree = a.tree
@@ -173,7 +179,7 @@ def test_lazy_check_removes_the_first_infeasible_subtree(sar1_quiet, k):
 
     k0 = a.k
     a.set_extra_obstacles(box[None, :])
-    res = a.cycle(0, _measurements(a), [])
+    res = a.cycle(WARM_TICKS, _measurements(a), [])
     assert not res.safety
     t2 = a.tree
     after = _old_alive_keys(t2, k0)
