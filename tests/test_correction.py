@@ -188,12 +188,16 @@ def test_correction_leaving_w_free_is_dropped_for_that_robot_only(rescue_team, v
         ref = ra0[0, :3]
         box = _box_beyond(ref, 2, R, 0.05, ground=False)
         corr = ref + hA[0, :3]
-        dist = lambda p: float(np.linalg.norm(np.maximum(np.maximum(box[:3] - p, p - box[3:]), 0)))  # noqa: E731
     else:  # a UGV: box east of it, the correction moves it by alpha * 0.3 east
         ref = np.array([rg0[victim - 1, 0], rg0[victim - 1, 1], 0.0])
         box = _box_beyond(ref, 0, R, 0.05, ground=True)
         corr = ref + np.array([*hG[victim - 1, :2], 0.0])
-        dist = lambda p: float(np.linalg.norm(np.maximum(np.maximum(box[:2] - p[:2], p[:2] - box[3:5]), 0)))  # noqa: E731
+    dims = 3 if victim == 0 else 2  # UAVs: 3-D boxes; UGVs: the footprint of ground boxes
+
+    def dist(p: np.ndarray) -> float:
+        lo, hi = box[:dims], box[3 : 3 + dims]
+        return float(np.linalg.norm(np.maximum(np.maximum(lo - p[:dims], p[:dims] - hi), 0.0)))
+
     assert dist(ref) > R and dist(corr) < R  # r|P free, r|P + h not
     a.set_extra_obstacles(box[None, :])
     res = a.cycle(3, meas, [])

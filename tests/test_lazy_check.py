@@ -1,13 +1,13 @@
 """The lazy check removes the first infeasible node of the best path and its subtree.
 
 An Agent (sar_1uav_4ugv without noise, stage 0: the UAV alone) has grown its initial
-tree and run a few cycles. A tiny box is put (``set_extra_obstacles``) just ahead of the reference of the
-k-th node of the best path, inside that reference's planning radius but outside the
-radius of every earlier reference and far from the predicted states before it; so the
-k-th node is the first infeasible one of the lazy check's horizon. After one cycle
-(measured = predicted) that node and all its descendants must be gone, the path nodes
-before it and the other branches kept (within the subtree the cycle prunes to), and the
-new best path must avoid it.
+tree and run a few cycles. A tiny box is put (``set_extra_obstacles``) just ahead of
+the reference of the k-th node of the best path, inside that reference's planning
+radius but outside the radius of every earlier reference and far from the predicted
+states before it; so the k-th node is the first infeasible one of the lazy check's
+horizon. After one cycle (measured = predicted) that node and all its descendants must
+be gone, the path nodes before it and the other branches kept (within the subtree the
+cycle prunes to), and the new best path must avoid it.
 
 The expectation is computed independently from the tree's public arrays (parent,
 alive, key, k, tick, hgoal): subtrees by walking parents, the best node as the argmin of
@@ -129,7 +129,7 @@ def _old_alive_keys(tree, k_max: int) -> set[int]:
 @pytest.mark.timeout(180)
 def test_without_obstacle_the_lazy_check_removes_nothing(sar1_quiet):
     """Control: measured = predicted and no new obstacle: the tree is only pruned."""
-    a, L, R = _setup(sar1_quiet)
+    a, _, _ = _setup(sar1_quiet)
     tree = a.tree
     n, w = tree.n, _w(a)
     alive = tree.alive[:n].copy()
