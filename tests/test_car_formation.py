@@ -44,13 +44,12 @@ def _segment(a, sample, c0=None, h0=None, x0=None):
     ra, rg = f.references(c0, h0)
     fl = np.empty(a.nf)
     start_floors(x0, ra, rg, st.activeA.size, st.activeG.size, a.tm, fl)
+    buf = a.ctx.buf
     m = expand_segment(
-        c0, h0, x0, fl, np.asarray(sample, dtype=float), st.goal_c, st.goal_r_tree,
-        f.SA, f.bA, f.yawA, f.SG, f.bG, a.tm, a.horizon_nodes, f.gain, f.speed,
-        f.turn_radius, f.reverse_speed, EPS_SAMPLE_M, a._bufC, a._bufH, a._bufX, a._bufF,
-    )  # fmt: skip
-    C = np.vstack([c0[None], a._bufC[:m]])
-    H = np.concatenate([[h0], a._bufH[:m]])
+        c0, h0, x0, fl, np.asarray(sample, dtype=float), a.ctx.fk, a.tm, EPS_SAMPLE_M, buf
+    )
+    C = np.vstack([c0[None], buf.C[:m]])
+    H = np.concatenate([[h0], buf.H[:m]])
     return m, C, H
 
 

@@ -2,22 +2,32 @@
 
 Each :class:`Agent` owns a tree of the *whole* team and plans for everyone; it talks to
 the others only through messages (robot id, tick, k^i, measured state, fingerprint).
-One cycle (:meth:`Agent.cycle`):
+Everything an agent derives from the current mission stage (the tree, the sampler, the
+cost-to-go heuristic, the kernel records and the work buffers) is one
+:class:`StageContext`, built by :meth:`Agent._stage_context` when the stage is entered
+and rebuilt in part when obstacles change (:meth:`Agent.set_extra_obstacles`).
+One cycle (:meth:`Agent.cycle`), each step a method:
 
-1. communication update: ``k_team = min_j k^j``; the tree is cut to nodes with
-   ``k <= k_team`` (determinism rule 2); the team state is the broadcast measured
-   states, with the prediction x ~ x_hat for robots whose message is missing;
-2. stage update from the tree root (shared data only);
-3. best path P (Euclidean cost-to-go heuristic; ties: earliest tick, then key);
-4. lazy check: the measured team is propagated along P; the first infeasible node and
-   its subtree are removed and P is chosen again;
-5. P empty -> safety action (UAVs hover, UGVs brake, at the point where the safety
-   action began) and a tree reset to the state the safety action leads to, computed
-   from broadcast states, so every robot resets alike;
-6. otherwise ``r_t = r|P + h(x_hat_t - x_t)`` with ``h = alpha * P(.)`` (Eq. 21), with
-   the correction dropped for any robot whose corrected reference leaves W_free; the
-   root moves to the first node of P and the rest of the tree is pruned;
-7. expansion (Alg. 1) of ``budget`` samples k_team+1 .. k_team+budget.
+1. communication update (:meth:`Agent._communicate`): ``k_team = min_j k^j``, never
+   below the k of the tree's root (a clamp, counted in ``k_clamps``); the tree is cut to
+   nodes with ``k <= k_team`` (determinism rule 2); the team state is the broadcast
+   measured states, with the prediction x ~ x_hat for robots whose message is missing
+   (:meth:`Agent._team_states`); a requested resync resets the tree from them
+   (:meth:`Agent._resync`);
+2. stage update from the tree root (shared data only, :meth:`Agent._stage_switch`);
+3. best path P (:meth:`Agent.best_path`: cost-to-go heuristic plus a path-time weight;
+   ties: earliest tick, then key);
+4. lazy check (:meth:`Agent._checked_path`): the measured team is propagated along P;
+   the first infeasible node and its subtree are removed and P is chosen again;
+5. P empty -> safety action (:meth:`Agent._safety_action`: UAVs hover, UGVs brake, at
+   the point where the safety action began) and a tree reset to the state the safety
+   action leads to, computed from broadcast states, so every robot resets alike;
+6. otherwise (:meth:`Agent._follow`) ``r_t = r|P + h(x_hat_t - x_t)`` with
+   ``h = alpha * P(.)`` (Eq. 21, :meth:`Agent._corrected_refs`), with the correction
+   dropped for any robot whose corrected reference leaves W_free; the root moves to the
+   first node of P and the rest of the tree is pruned;
+7. expansion (Alg. 1, :meth:`Agent.expand`) of ``budget`` samples
+   k_team+1 .. k_team+budget.
 """
 
 from __future__ import annotations
@@ -29,6 +39,13 @@ import numpy as np
 
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
+from mrptree.planning.kdata import (
+    FormationKernel,
+    SegmentBuffers,
+    TeamKernel,
+    formation_kernel,
+    segment_buffers,
+)
 from mrptree.planning.kernels import (
     check_path,
     expand_segment,
@@ -60,6 +77,30 @@ class CycleResult:
     plan_ms: float = 0.0
     expand_ms: float = 0.0
     events: list[str] = field(default_factory=list)
+    k_clamped: bool = False
+    """Whether ``min_j k^j`` was below the root's k and k_team was raised to it."""
+
+
+@dataclass
+class StageContext:
+    """What an agent derives from one mission stage (built when the stage is entered).
+
+    ``tm``, ``sampler`` and ``cost_to_go`` depend on the obstacles and are rebuilt when
+    they change; the rest lives as long as the stage.
+    """
+
+    plan: StagePlan
+    tm: TeamKernel
+    """The stage's robots for the kernels (with the extra obstacles)."""
+    fk: FormationKernel
+    """The stage's formation and goal for the kernels."""
+    tree: Tree
+    sampler: Sampler
+    cost_to_go: EuclideanHeuristic
+    buf: SegmentBuffers
+    """Work arrays of one expansion (the horizon in nodes)."""
+    nf: int
+    """Constraint floors per node."""
 
 
 class Agent:
@@ -77,6 +118,8 @@ class Agent:
     seed : int, optional
         Team seed of S(k) (default: the scenario's).
     """
+
+    ctx: StageContext
 
     def __init__(
         self,
@@ -97,7 +140,7 @@ class Agent:
             if robot is not None:
                 own = sc.robots[team.order[robot]].samples_per_cycle
                 budget = own if own is not None else budget
-        self.budget = int(budget)
+        self._budget = int(budget)
         self.alpha = float(pl.alpha if alpha is None else alpha)
         self.seed = int(sc.seed if seed is None else seed)
         self.cycle_s = sc.timing.cycle_s
@@ -106,8 +149,10 @@ class Agent:
         self.stages = plan_stages(team)
         self.stage_index = 0
         self.arrived = False
-        self.k = 0
+        self._k = 0
         self.safety_count = 0
+        self.k_clamps = 0
+        """Cycles whose k_team was raised to the root's k (see :meth:`_communicate`)."""
         self.tick = 0
         self.events: list[tuple[int, str]] = []
         self.tree_reached: dict[int, int] = {}
@@ -128,63 +173,152 @@ class Agent:
         self.expand(pl.initial_samples)
         self.committed_fp = self.tree.fingerprint()
 
-    # -- stage set-up ---------------------------------------------------------------------
+    # -- public state -----------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """The last sample step expanded (k^i of the messages); read-only."""
+        return self._k
+
+    @property
+    def budget(self) -> int:
+        """Samples expanded per cycle; set with :meth:`set_budget`."""
+        return self._budget
+
+    def set_budget(self, n: int) -> None:
+        """Samples expanded per cycle from now on (0: the caller expands by itself)."""
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"budget must be >= 0, got {n}")
+        self._budget = n
+
     @property
     def stage(self) -> StagePlan:
         return self.stages[self.stage_index]
 
-    def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
-        self.stage_index = si
-        self._safety_refs = None
+    @property
+    def tree(self) -> Tree:
+        return self.ctx.tree
+
+    @property
+    def tm(self) -> TeamKernel:
+        """The current stage's team record for the kernels."""
+        return self.ctx.tm
+
+    @property
+    def nf(self) -> int:
+        return self.ctx.nf
+
+    @property
+    def sampler(self) -> Sampler:
+        return self.ctx.sampler
+
+    @property
+    def cost_to_go(self) -> EuclideanHeuristic:
+        return self.ctx.cost_to_go
+
+    def predictions(self) -> list[np.ndarray | None]:
+        """x_hat of every robot of the current team (team order) from the tree root;
+        None for robots that are not in the current stage."""
+        tree = self.tree
+        return self._unpack(tree.X[tree.root].copy())
+
+    def best_path(self) -> list[int]:
+        """The tree's best path (slots from the root; no lazy check): the node with the
+        least cost-to-go plus ``path_time_weight * speed * cycle`` per tick."""
+        tree = self.tree
+        return tree.path_to(tree.best_node(self._time_weight()))
+
+    def node_refs(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.stage.formation.references(self.tree.C[slot], float(self.tree.H[slot]))
+
+    def _time_weight(self) -> float:
+        w = self.team.scenario.planner.path_time_weight
+        return w * self.stage.formation.speed * self.cycle_s
+
+    # -- stage set-up ---------------------------------------------------------------------
+    def _stage_context(self, si: int) -> StageContext:
+        """Build the :class:`StageContext` of stage ``si`` (its tree still empty)."""
         st = self.stages[si]
         f = st.formation
-        self.tm = self._kernel_tuple(st)
+        tm = self._kernel_tuple(st)
         nx = 12 * st.activeA.size + 5 * st.activeG.size
-        self.nf = 2 * st.active.size + 3
-        self.tree = Tree(
-            f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes, nf=self.nf
+        nf = 2 * st.active.size + 3
+        fk = formation_kernel(f, st.goal_c, st.goal_r_tree)
+        tree = Tree(
+            f.dim, nx, f.metric_groups, max_nodes=self.team.scenario.planner.max_nodes, nf=nf
         )
-        self._bufC = np.empty((self.horizon_nodes, f.dim))
-        self._bufH = np.empty(self.horizon_nodes)
-        self._bufX = np.empty((self.horizon_nodes, nx))
-        self._bufF = np.empty((self.horizon_nodes, self.nf))
-        tmA = self.tm
-        sc = self.team.scenario
+        return StageContext(
+            plan=st,
+            tm=tm,
+            fk=fk,
+            tree=tree,
+            sampler=self._make_sampler(si, fk, tm),
+            cost_to_go=self._make_cost_to_go(st, tm),
+            buf=segment_buffers(self.horizon_nodes, f.dim, nx, nf),
+            nf=nf,
+        )
 
+    def _make_sampler(self, si: int, fk: FormationKernel, tm: TeamKernel) -> Sampler:
+        """S(k) of stage ``si``, rejecting centres whose slots are not in W_free (``tm``)."""
+        st = self.stages[si]
+        f = st.formation
+        pl = self.team.scenario.planner
         bufA = np.empty((f.nA, 4))
         bufG = np.empty((f.nG, 3))
 
         def free(c: np.ndarray) -> bool:
-            formation_refs(c, 0.0, f.SA, f.bA, f.yawA, f.SG, f.bG, bufA, bufG)
-            return bool(refs_free(bufA, bufG, tmA))
+            formation_refs(c, 0.0, fk, bufA, bufG)
+            return bool(refs_free(bufA, bufG, tm))
 
-        self.sampler = Sampler(
+        return Sampler(
             self.seed + 7919 * si,
             f.lo,
             f.hi,
             free,
-            mode=sc.planner.sampler,
+            mode=pl.sampler,
             goal=st.goal_sample(),
-            goal_bias=sc.planner.goal_bias,
+            goal_bias=pl.goal_bias,
         )
-        self.cost_to_go: EuclideanHeuristic
-        if sc.planner.heuristic == "geodesic":
-            self.cost_to_go = GeodesicHeuristic(
-                f,
-                self.tm,
+
+    def _make_cost_to_go(self, st: StagePlan, tm: TeamKernel) -> EuclideanHeuristic:
+        pl = self.team.scenario.planner
+        if pl.heuristic == "geodesic":
+            return GeodesicHeuristic(
+                st.formation,
+                tm,
                 st.goal_c,
                 st.goal_r_tree,
-                clearance_m=sc.planner.heuristic_clearance_m,
-                clearance_weight=sc.planner.heuristic_clearance_weight,
-                narrow_m=sc.planner.heuristic_narrow_m,
-                narrow_cost=sc.planner.heuristic_narrow_cost,
+                clearance_m=pl.heuristic_clearance_m,
+                clearance_weight=pl.heuristic_clearance_weight,
+                narrow_m=pl.heuristic_narrow_m,
+                narrow_cost=pl.heuristic_narrow_cost,
             )
-        else:
-            self.cost_to_go = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
+        return EuclideanHeuristic(st.goal_c, st.goal_r_tree)
+
+    def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
+        self.stage_index = si
+        self._safety_refs = None
+        self.ctx = self._stage_context(si)
         self._reset_root(team_x, tick)
 
+    def _kernel_tuple(self, st: StagePlan) -> TeamKernel:
+        """The team record of stage ``st`` with the extra obstacles added."""
+        tm = self.team.kernel_tuple(st.activeA, st.activeG)
+        if self.extra_obstacles.shape[0]:
+            w = self.team.world
+            b3 = np.vstack([tm.boxes3, self.extra_obstacles])
+            ground = self.extra_obstacles[self.extra_obstacles[:, 2] < w.ground_clearance_m]
+            b2 = np.vstack([tm.boxes2, ground])
+            tm = tm.with_obstacles(b3, b2)
+        return tm
+
+    # -- team changes and shared events -------------------------------------------------
     def remove_robots(
-        self, robot_ids: list[int], states_by_id: dict[int, np.ndarray], tick: int
+        self,
+        robot_ids: list[int],
+        states_by_id: dict[int, np.ndarray],
+        tick: int,
+        k_team: int | None = None,
     ) -> None:
         """Remove failed robots from the team (a rule every survivor applies identically).
 
@@ -192,7 +326,11 @@ class Agent:
         broadcast state of every survivor at ``tick``. The team model, the stages and the
         formations are rebuilt without them and the tree is reset from those states, so
         survivors that agree on who failed and on the states agree on the new tree.
+        ``k_team`` (the least k heard from the survivors) first lowers this agent's k to
+        ``min(k, k_team)``, so that every survivor expands the same samples after the reset.
         """
+        if k_team is not None:
+            self._k = min(self._k, int(k_team))
         dead = {int(i) for i in robot_ids} - set(self.removed)
         if not dead:
             return
@@ -237,22 +375,23 @@ class Agent:
         """Obstacles that appear (or vanish) during the mission, (m, 6) boxes.
 
         Every agent must be given the same boxes at the same tick (they are shared
-        knowledge, like the map); the lazy check then removes the parts of the tree that
-        run into them.
+        knowledge, like the map). The stage's team record, its sampler (which rejects
+        samples whose slots are not in W_free) and its cost-to-go heuristic are rebuilt
+        with them, and the cost-to-go of every alive node is recomputed, so the best path
+        reflects them; the lazy check then removes the parts of the tree that run into
+        them. The tree's content (its fingerprint) is unchanged.
         """
         self.extra_obstacles = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
-        self.tm = self._kernel_tuple(self.stage)
+        ctx = self.ctx
+        ctx.tm = self._kernel_tuple(ctx.plan)
+        ctx.sampler = self._make_sampler(self.stage_index, ctx.fk, ctx.tm)
+        ctx.cost_to_go = self._make_cost_to_go(ctx.plan, ctx.tm)
+        tree = ctx.tree
+        alive = np.flatnonzero(tree.alive[: tree.n])
+        if alive.size:
+            tree.hgoal[alive] = ctx.cost_to_go(tree.C[alive])
 
-    def _kernel_tuple(self, st: StagePlan) -> tuple:
-        tm = self.team.kernel_tuple(st.activeA, st.activeG)
-        if self.extra_obstacles.shape[0]:
-            w = self.team.world
-            b3 = np.ascontiguousarray(np.vstack([tm[7], self.extra_obstacles]))
-            ground = self.extra_obstacles[self.extra_obstacles[:, 2] < w.ground_clearance_m]
-            b2 = np.ascontiguousarray(np.vstack([tm[8], ground]))
-            tm = (*tm[:7], b3, b2, *tm[9:])
-        return tm
-
+    # -- team states ------------------------------------------------------------------------
     def _pack(self, team_x: list[np.ndarray]) -> np.ndarray:
         st = self.stage
         return np.concatenate([team_x[t] for t in st.active]) if st.active.size else np.zeros(0)
@@ -268,6 +407,11 @@ class Agent:
             out[t] = flat[o : o + 5]
             o += 5
         return out
+
+    def _split(self, flat: np.ndarray) -> list[np.ndarray]:
+        """Copies of the active robots' states (stage order) from a packed team state."""
+        views = self._unpack(flat)
+        return [np.array(views[t]) for t in self.stage.active]
 
     def _free_centre(self, c: np.ndarray, search_m: float = 1.5) -> np.ndarray:
         """The least-squares centre, or the nearest centre within ``search_m`` whose slots
@@ -302,19 +446,19 @@ class Agent:
         ra, rg = st.formation.references(c, h)
         fl = np.empty(self.nf)
         start_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, fl)
-        self.tree.set_root(c, h, x, tick, self.k, float(self.cost_to_go(c)[0]), f=fl)
+        self.tree.set_root(c, h, x, tick, self._k, float(self.cost_to_go(c)[0]), f=fl)
 
     # -- Alg. 1 ---------------------------------------------------------------------------
     def expand(self, n_samples: int) -> None:
         """Alg. 1 for samples k+1 .. k+n_samples; k advances even when the tree is full."""
-        st = self.stage
-        f = st.formation
-        tree = self.tree
+        ctx = self.ctx
+        tree = ctx.tree
+        buf = ctx.buf
         for _ in range(n_samples):
-            self.k += 1
+            self._k += 1
             if tree.full:
                 continue
-            s = self.sampler(self.k)
+            s = ctx.sampler(self._k)
             near = tree.nearest(s)
             m = expand_segment(
                 tree.C[near],
@@ -322,44 +466,20 @@ class Agent:
                 tree.X[near],
                 tree.F[near],
                 s,
-                st.goal_c,
-                st.goal_r_tree,
-                f.SA,
-                f.bA,
-                f.yawA,
-                f.SG,
-                f.bG,
-                self.tm,
-                self.horizon_nodes,
-                f.gain,
-                f.speed,
-                f.turn_radius,
-                f.reverse_speed,
+                ctx.fk,
+                ctx.tm,
                 EPS_SAMPLE_M,
-                self._bufC,
-                self._bufH,
-                self._bufX,
-                self._bufF,
+                buf,
             )
             if m:
-                C = self._bufC[:m]
+                C = buf.C[:m]
                 slots = tree.add_nodes(
-                    near,
-                    C,
-                    self._bufH[:m],
-                    self._bufX[:m],
-                    self.k,
-                    0,
-                    self.cost_to_go(C),
-                    F=self._bufF[:m],
+                    near, C, buf.H[:m], buf.X[:m], self._k, 0, ctx.cost_to_go(C), F=buf.F[:m]
                 )
                 if self.stage_index not in self.tree_reached and tree.hgoal[slots[-1]] == 0.0:
                     self.tree_reached[self.stage_index] = self.tick
 
     # -- Alg. 2 ---------------------------------------------------------------------------
-    def node_refs(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
-        return self.stage.formation.references(self.tree.C[slot], float(self.tree.H[slot]))
-
     def cycle(
         self, tick: int, team_meas: list[np.ndarray | None], k_others: list[int]
     ) -> CycleResult:
@@ -368,120 +488,39 @@ class Agent:
         self.tick = tick
         self._corr_cache = None
         events: list[str] = []
-        k_team = min([self.k, *k_others])
-        tree = self.tree
-        tree.cut_to_k(k_team)
-        self.k = k_team
-        if not self.arrived and tree.tick[tree.root] != tick:
-            raise RuntimeError(f"tree root at tick {tree.tick[tree.root]}, cycle at {tick}")
-        pred = self._unpack(tree.X[tree.root].copy())
-        team_x: list[np.ndarray] = []
-        for t in range(self.team.n):
-            m = team_meas[t]
-            if m is None:
-                p = pred[t]
-                m = p if p is not None else self._x0[t]
-            team_x.append(np.asarray(m, dtype=np.float64))
-        st = self.stage
+        k_team, clamped = self._communicate(tick, k_others, events)
+        pred = self.predictions()
+        team_x = self._team_states(team_meas, pred)
         if self._resync_at == tick:
-            # determinism rule 4: a team reset from this tick's broadcast states, done by
-            # every robot that saw the mismatch, identically
-            self._resync_at = None
-            self.resyncs += 1
-            events.append("resync")
-            self._safety_refs = None
-            self._reset_root(team_x, tick)
-            self.expand(self.team.scenario.planner.initial_samples)
-            k_team = self.k
-            tree = self.tree
-            pred = self._unpack(tree.X[tree.root].copy())
-        # -- stage switch on the root (shared data) --
-        if not self.arrived and tree.hgoal[tree.root] == 0.0:
-            self.stage_reached[st.index] = tick
-            events.append(f"stage {st.stage.name} reached")
-            if st.index + 1 < len(self.stages):
-                self._enter_stage(st.index + 1, team_x, tick)
-                events.append(f"stage {self.stage.stage.name} begins")
-                self.expand(self.team.scenario.planner.initial_samples)
-                k_team = self.k
-                tree = self.tree
-                st = self.stage
-                pred = self._unpack(tree.X[tree.root].copy())
-            else:
-                self.arrived = True
-                events.append("final goal reached by the plan")
-        refA = np.array([h for h in self._hold[: self.team.nA]]).reshape(self.team.nA, 4)
-        refG = np.array([h for h in self._hold[self.team.nA :]]).reshape(self.team.nG, 3)
+            self._resync(team_x, tick, events)
+            k_team = self._k
+            pred = self.predictions()
+        if self._stage_switch(team_x, tick, events):
+            k_team = self._k
+            pred = self.predictions()
+        st = self.stage
+        nA = self.team.nA
+        refA = np.array([h for h in self._hold[:nA]]).reshape(nA, 4)
+        refG = np.array([h for h in self._hold[nA:]]).reshape(self.team.nG, 3)
         safety = False
         if self.arrived:
             pred = [None] * self.team.n  # the plan has ended: nothing left to predict
-            ra, rg = self.node_refs(tree.root)
-            refA[st.activeA] = ra
-            refG[st.activeG - self.team.nA] = rg
+            ra, rg = self.node_refs(self.tree.root)
         else:
             x_meas = self._pack(team_x)
             path = self._checked_path(x_meas, team_x, pred)
             if len(path) < 2:
                 safety = True
-                self.safety_count += 1
-                events.append("safety action")
-                if self._safety_refs is None:
-                    # latch the stop point: hovering/braking at a fixed point, not at the
-                    # latest (noisy, wind-blown) measurement, which would make the team drift
-                    # UAVs hover at the planned position (the wind offset of the measured
-                    # one would otherwise be latched in and doubled); UGVs brake where they are
-                    self._safety_refs = (
-                        np.array(
-                            [
-                                Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
-                                for t in st.activeA
-                            ]
-                        ).reshape(-1, 4),
-                        np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(
-                            -1, 3
-                        ),
-                    )
-                ra, rg = self._safety_refs
-                refA[st.activeA] = ra
-                refG[st.activeG - self.team.nA] = rg
-                xn = np.empty_like(x_meas)
-                posA = np.empty((st.activeA.size, 3))
-                posG = np.empty((st.activeG.size, 2))
-                floor = np.zeros(st.active.size + 3)
-                x_from = x_meas
-                if self.team.scenario.planner.reset_from == "predicted":
-                    x_from = self._pack(
-                        [p if p is not None else m for p, m in zip(pred, team_x, strict=True)]
-                    )
-                team_cycle(
-                    x_from,
-                    ra,
-                    rg,
-                    st.activeA.size,
-                    st.activeG.size,
-                    self.tm,
-                    np.zeros(3),
-                    False,
-                    posA,
-                    posG,
-                    floor,
-                    xn,
-                )
-                after = list(team_x)
-                for t, xs in zip(st.active, self._split(xn), strict=True):
-                    after[t] = xs
-                self._reset_root(after, tick + 1)
+                ra, rg = self._safety_action(x_meas, team_x, pred, tick, events)
             else:
-                self._safety_refs = None
-                ra, rg = self._corrected_refs(path[1], team_x, pred)
-                refA[st.activeA] = ra
-                refG[st.activeG - self.team.nA] = rg
-                tree.prune_to_subtree(path[1])
+                ra, rg = self._follow(path[1], team_x, pred)
+        refA[st.activeA] = ra
+        refG[st.activeG - nA] = rg
         self.committed_fp = self.tree.fingerprint()
         self.fp_history[tick] = self.committed_fp
         t1 = time.perf_counter()
         if not self.arrived:
-            self.expand(self.budget)
+            self.expand(self._budget)
         t2 = time.perf_counter()
         for e in events:
             self.events.append((tick, e))
@@ -497,57 +536,80 @@ class Agent:
             plan_ms=1e3 * (t1 - t0),
             expand_ms=1e3 * (t2 - t1),
             events=events,
+            k_clamped=clamped,
         )
 
-    def _split(self, flat: np.ndarray) -> list[np.ndarray]:
-        """Copies of the active robots' states (stage order) from a packed team state."""
-        views = self._unpack(flat)
-        return [np.array(views[t]) for t in self.stage.active]
+    def _communicate(self, tick: int, k_others: list[int], events: list[str]) -> tuple[int, bool]:
+        """Step 1: ``k_team = min_j k^j`` and the cut of the tree to ``k <= k_team``.
 
-    def _correction(self, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
-        """h of Eq. 21: alpha * P(x_hat - x) for the UAVs and UGVs in the tree."""
+        ``k_team`` never falls below the k of the tree's root (a peer that reports an
+        older k, e.g. after a reset it missed, must not make the cut remove the root);
+        such a clamp is reported in the result and counted in ``k_clamps``.
+        Returns ``(k_team, clamped)``.
+        """
+        tree = self.tree
+        k_team = min([self._k, *k_others])
+        root_k = int(tree.k[tree.root])
+        clamped = k_team < root_k
+        if clamped:
+            k_team = root_k
+            self.k_clamps += 1
+            events.append(f"k_team clamped to the root's k {root_k}")
+        tree.cut_to_k(k_team)
+        self._k = k_team
+        if not self.arrived and tree.tick[tree.root] != tick:
+            raise RuntimeError(f"tree root at tick {tree.tick[tree.root]}, cycle at {tick}")
+        return k_team, clamped
+
+    def _team_states(
+        self, team_meas: list[np.ndarray | None], pred: list[np.ndarray | None]
+    ) -> list[np.ndarray]:
+        """Step 1: the measured team state, x ~ x_hat for robots whose message is missing."""
+        team_x: list[np.ndarray] = []
+        for t in range(self.team.n):
+            m = team_meas[t]
+            if m is None:
+                p = pred[t]
+                m = p if p is not None else self._x0[t]
+            team_x.append(np.asarray(m, dtype=np.float64))
+        return team_x
+
+    def _resync(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> None:
+        """Determinism rule 4: a team reset from this tick's broadcast states, done by
+        every robot that saw the mismatch, identically."""
+        self._resync_at = None
+        self.resyncs += 1
+        events.append("resync")
+        self._safety_refs = None
+        self._reset_root(team_x, tick)
+        self.expand(self.team.scenario.planner.initial_samples)
+
+    def _stage_switch(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> bool:
+        """Step 2: when the root is in the stage's goal, enter the next stage (or arrive).
+
+        Returns True when a new stage (with a new tree) was entered.
+        """
+        tree = self.tree
+        if self.arrived or tree.hgoal[tree.root] != 0.0:
+            return False
         st = self.stage
-        a = self.alpha
-
-        def error(ids: np.ndarray, width: int) -> np.ndarray:
-            if not ids.size:
-                return np.zeros((0, width))
-            X = np.array([team_x[t] for t in ids])
-            P = np.array([pred[t] for t in ids])
-            return Team.project(P) - Team.project(X)
-
-        ca = error(st.activeA, 4)
-        cg = error(st.activeG, 3)
-        for c in (ca, cg):
-            c[:, -1] = np.arctan2(np.sin(c[:, -1]), np.cos(c[:, -1]))
-        return a * ca, a * cg
-
-    def _corrected_refs(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
-        ra, rg = self.node_refs(slot)
-        if self.alpha == 0.0:
-            return ra, rg
-        if self._corr_cache is not None and self._corr_cache[0] == (self.tick, slot):
-            return self._corr_cache[1], self._corr_cache[2]
-        ca, cg = self._correction(team_x, pred)
-        ra2 = ra + ca
-        rg2 = rg + cg
-        # Alg. 2 lines 10-11: drop the correction of a robot whose reference leaves W_free
-        mA = np.empty(ra2.shape[0], dtype=np.bool_)
-        mG = np.empty(rg2.shape[0], dtype=np.bool_)
-        refs_free_mask(ra2, rg2, self.tm, mA, mG)
-        ra2[~mA] = ra[~mA]
-        rg2[~mG] = rg[~mG]
-        self._corr_cache = ((self.tick, slot), ra2, rg2)
-        return ra2, rg2
+        self.stage_reached[st.index] = tick
+        events.append(f"stage {st.stage.name} reached")
+        if st.index + 1 >= len(self.stages):
+            self.arrived = True
+            events.append("final goal reached by the plan")
+            return False
+        self._enter_stage(st.index + 1, team_x, tick)
+        events.append(f"stage {self.stage.stage.name} begins")
+        self.expand(self.team.scenario.planner.initial_samples)
+        return True
 
     def _checked_path(self, x_meas: np.ndarray, team_x, pred) -> list[int]:
-        """Best path after the lazy check (may remove infeasible subtrees)."""
+        """Steps 3-4: the best path after the lazy check (may remove infeasible subtrees)."""
         tree = self.tree
         st = self.stage
-        w = self.team.scenario.planner.path_time_weight * st.formation.speed * self.cycle_s
         for _ in range(16):
-            best = tree.best_node(w)
-            path = tree.path_to(best)
+            path = self.best_path()
             if len(path) < 2 or self.lazy_nodes == 0:
                 return path
             steps = path[1 : 1 + self.lazy_nodes]
@@ -568,3 +630,89 @@ class Agent:
                 return path
             tree.remove_subtree(steps[bad])
         return [tree.root]
+
+    def _safety_action(
+        self, x_meas: np.ndarray, team_x: list[np.ndarray], pred, tick: int, events: list[str]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Step 5: the safety action's references and the tree reset to where it leads.
+
+        The stop point is latched: hovering/braking at a fixed point, not at the latest
+        (noisy, wind-blown) measurement, which would make the team drift. UAVs hover at
+        the planned position (the wind offset of the measured one would otherwise be
+        latched in and doubled); UGVs brake where they are.
+        """
+        st = self.stage
+        self.safety_count += 1
+        events.append("safety action")
+        if self._safety_refs is None:
+            self._safety_refs = (
+                np.array(
+                    [
+                        Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
+                        for t in st.activeA
+                    ]
+                ).reshape(-1, 4),
+                np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
+            )
+        ra, rg = self._safety_refs
+        xn = np.empty_like(x_meas)
+        posA = np.empty((st.activeA.size, 3))
+        posG = np.empty((st.activeG.size, 2))
+        floor = np.zeros(st.active.size + 3)
+        x_from = x_meas
+        if self.team.scenario.planner.reset_from == "predicted":
+            x_from = self._pack(
+                [p if p is not None else m for p, m in zip(pred, team_x, strict=True)]
+            )
+        nA, nG = st.activeA.size, st.activeG.size
+        team_cycle(x_from, ra, rg, nA, nG, self.tm, np.zeros(3), False, posA, posG, floor, xn)
+        after = list(team_x)
+        for t, xs in zip(st.active, self._split(xn), strict=True):
+            after[t] = xs
+        self._reset_root(after, tick + 1)
+        return ra, rg
+
+    def _follow(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        """Step 6: the corrected references of the path's first node, which becomes the
+        root (the rest of the tree is pruned)."""
+        self._safety_refs = None
+        ra, rg = self._corrected_refs(slot, team_x, pred)
+        self.tree.prune_to_subtree(slot)
+        return ra, rg
+
+    def _correction(self, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        """h of Eq. 21: alpha * P(x_hat - x) for the UAVs and UGVs in the tree."""
+        st = self.stage
+        a = self.alpha
+
+        def error(ids: np.ndarray, width: int) -> np.ndarray:
+            if not ids.size:
+                return np.zeros((0, width))
+            X = np.array([team_x[t] for t in ids])
+            P = np.array([pred[t] for t in ids])
+            return Team.project(P) - Team.project(X)
+
+        ca = error(st.activeA, 4)
+        cg = error(st.activeG, 3)
+        for c in (ca, cg):
+            c[:, -1] = np.arctan2(np.sin(c[:, -1]), np.cos(c[:, -1]))
+        return a * ca, a * cg
+
+    def _corrected_refs(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 21 at node ``slot``: r|P + h, the correction dropped (Alg. 2 lines 10-11)
+        for every robot whose corrected reference leaves W_free."""
+        ra, rg = self.node_refs(slot)
+        if self.alpha == 0.0:
+            return ra, rg
+        if self._corr_cache is not None and self._corr_cache[0] == (self.tick, slot):
+            return self._corr_cache[1], self._corr_cache[2]
+        ca, cg = self._correction(team_x, pred)
+        ra2 = ra + ca
+        rg2 = rg + cg
+        mA = np.empty(ra2.shape[0], dtype=np.bool_)
+        mG = np.empty(rg2.shape[0], dtype=np.bool_)
+        refs_free_mask(ra2, rg2, self.tm, mA, mG)
+        ra2[~mA] = ra[~mA]
+        rg2[~mG] = rg[~mG]
+        self._corr_cache = ((self.tick, slot), ra2, rg2)
+        return ra2, rg2

@@ -201,7 +201,7 @@ def bench_rollout(
 
     team, tm, x0, refA, refG = _rollout_setup(n)
     nA, nG = team.nA, team.nG
-    sub = int(tm[10][5])
+    sub = int(tm.substeps)
     wind = np.zeros(3)
     posA = np.empty((nA, 3))
     posG = np.empty((nG, 2))

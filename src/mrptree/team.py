@@ -2,8 +2,9 @@
 
 :class:`Team` holds every robot of a scenario (UAVs first, then UGVs, in scenario order
 within each type) with packed parameter arrays for the compiled kernels, and builds the
-kernel tuple ``tm`` for any active subset (a mission stage puts only some robots in the
-tree). It also gives the safety action and the projection P of Eq. 21.
+kernel record ``tm`` (:class:`~mrptree.planning.kdata.TeamKernel`) for any active subset
+(a mission stage puts only some robots in the tree). It also gives the safety action and
+the projection P of Eq. 21.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from mrptree.control.car import CarController
 from mrptree.control.quadrotor import QuadrotorController
+from mrptree.planning.kdata import TeamKernel
 from mrptree.scenario import Scenario
 
 
@@ -97,7 +99,9 @@ class Team:
     def world(self):
         return self.scenario.world()
 
-    def kernel_tuple(self, activeA: np.ndarray, activeG: np.ndarray, margin: float | None = None):
+    def kernel_tuple(
+        self, activeA: np.ndarray, activeG: np.ndarray, margin: float | None = None
+    ) -> TeamKernel:
         """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices).
 
         Planning inflates every robot's radius by the scenario's obstacle margin
@@ -111,33 +115,29 @@ class Team:
         g = np.asarray(activeG, dtype=np.int64) - self.nA
         sc = self.scenario
         t = sc.timing
-        pm = sc.constraints.pair_margin_m
-        consts = np.array(
-            [
-                sc.constraints.uav_rho_m + pm,
-                sc.constraints.ugv_rho_m + pm,
-                min(sc.constraints.uav_rho_m, sc.constraints.ugv_rho_m) + pm,
-                1.0 if sc.constraints.pairs == "all" else 0.0,
-                t.control_dt_s,
-                float(t.substeps),
-                t.cycle_s,
-                margin,
-                pm,
-            ]
-        )
+        cn = sc.constraints
+        pm = float(cn.pair_margin_m)
         c = np.ascontiguousarray
-        return (
-            c(PA[a]),
-            c(KA[a]),
-            c(CA[a]),
-            c(radA[a] + margin),
-            c(PG[g]),
-            c(CG[g]),
-            c(radG[g] + margin),
-            c(self.world.obstacles),
-            c(self.world.ground_obstacles),
-            c(self.world.size),
-            consts,
+        return TeamKernel(
+            PA=c(PA[a]),
+            KA=c(KA[a]),
+            CA=c(CA[a]),
+            radA=c(radA[a] + margin),
+            PG=c(PG[g]),
+            CG=c(CG[g]),
+            radG=c(radG[g] + margin),
+            boxes3=c(self.world.obstacles),
+            boxes2=c(self.world.ground_obstacles),
+            size=c(self.world.size),
+            rho_uav=float(cn.uav_rho_m + pm),
+            rho_ugv=float(cn.ugv_rho_m + pm),
+            rho_cross=float(min(cn.uav_rho_m, cn.ugv_rho_m) + pm),
+            pairs_all=cn.pairs == "all",
+            dt=float(t.control_dt_s),
+            substeps=int(t.substeps),
+            cycle=float(t.cycle_s),
+            margin=float(margin),
+            pair_margin=pm,
         )
 
     # -- states ---------------------------------------------------------------------------

@@ -596,7 +596,7 @@ def run_agent(
         if realtime and realtime_budget == "time":
             if realtime_max_samples is None:
                 realtime_max_samples = 4 * agent.budget
-            agent.budget = 0  # expanded by wall time after each cycle
+            agent.set_budget(0)  # expanded by wall time after each cycle
         noise = sc.noise.resolved()
         sim = WorldSim(team0, noise, sc.seed)
         substeps = int(sim.substeps)
@@ -750,8 +750,7 @@ def run_agent(
                         states[rid] = np.asarray(pred[j])
                     elif rid in peers.last_state:
                         states[rid] = peers.last_state[rid]
-                agent.k = min([agent.k, *ks])
-                agent.remove_robots(dead, states, tick)
+                agent.remove_robots(dead, states, tick, k_team=min(ks) if ks else None)
                 for p in dead:
                     peers.live.discard(p)
                     peers.removed[p] = tick

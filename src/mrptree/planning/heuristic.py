@@ -19,6 +19,7 @@ import scipy.sparse.csgraph
 from numba import njit
 
 from mrptree.formation import Formation
+from mrptree.planning.kdata import TeamKernel, formation_kernel
 from mrptree.planning.kernels import formation_refs, ref_slack
 
 UNREACHABLE_COST = 1.0e6
@@ -38,7 +39,7 @@ class GeodesicHeuristic(EuclideanHeuristic):
     def __init__(
         self,
         formation: Formation,
-        tm: tuple,
+        tm: TeamKernel,
         goal_c: np.ndarray,
         goal_r: float,
         resolution_m: float = 0.5,
@@ -59,7 +60,8 @@ class GeodesicHeuristic(EuclideanHeuristic):
         ys = lo[1] + self.res * np.arange(ny)
         levels = np.array([0.0]) if f.dim == 2 else np.linspace(f.lo[2], f.hi[2], 4)
         slack = np.empty((nx, ny))
-        _grid_slack(xs, ys, levels, f.dim, f.SA, f.bA, f.yawA, f.SG, f.bG, tm, slack)
+        fk = formation_kernel(f, self.goal_c, self.goal_r)
+        _grid_slack(xs, ys, levels, f.dim, fk, tm, slack)
         free = slack >= 0.0
         self.free = free
         self.slack = slack
@@ -141,10 +143,10 @@ def _geodesic_cost(C, dist, ox, oy, res, gx, gy, gr, unreachable, out):  # pragm
 
 
 @njit(cache=True)
-def _grid_slack(xs, ys, levels, dim, SA, bA, yawA, SG, bG, tm, out):  # pragma: no cover
+def _grid_slack(xs, ys, levels, dim, fk, tm, out):  # pragma: no cover - compiled
     """Smallest reference slack of the formation at every grid cell (best altitude)."""
-    nA = SA.shape[0]
-    nG = SG.shape[0]
+    nA = fk.SA.shape[0]
+    nG = fk.SG.shape[0]
     refA = np.empty((nA, 4))
     refG = np.empty((nG, 3))
     rs = np.empty(nA + nG)
@@ -157,7 +159,7 @@ def _grid_slack(xs, ys, levels, dim, SA, bA, yawA, SG, bG, tm, out):  # pragma: 
                 c[1] = ys[j]
                 if dim == 3:
                     c[2] = levels[z]
-                formation_refs(c, 0.0, SA, bA, yawA, SG, bG, refA, refG)
+                formation_refs(c, 0.0, fk, refA, refG)
                 ref_slack(refA, refG, tm, rs)
                 m = np.inf
                 for q in range(nA + nG):

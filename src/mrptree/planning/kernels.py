@@ -5,10 +5,12 @@ expansion (Alg. 1 lines 4-15), with the feasibility test of every step inside th
 compiled loop. Kernels are ``@njit(cache=True)`` without ``fastmath`` so the results are
 bit-identical across runs and processes: every robot computes the same tree.
 
-The team is passed as a tuple ``tm`` of arrays (see :class:`mrptree.team.Team`):
-``(PA, KA, CA, radA, PG, CG, radG, boxes3, boxes2, size, consts)`` with
-``consts = [rho_uav, rho_ugv, rho_cross, pairs_all, dt, substeps, cycle, margin, pair_margin]``
-(the rho entries include the pair margin).
+The kernels take named records (:mod:`mrptree.planning.kdata`): the team ``tm``
+(:class:`~mrptree.planning.kdata.TeamKernel`: packed robot parameters, obstacles,
+workspace, and the named constants ``rho_uav``, ``rho_ugv``, ``rho_cross`` (including the
+pair margin), ``pairs_all``, ``dt``, ``substeps``, ``cycle``, ``margin``, ``pair_margin``),
+a stage's formation ``fk`` (:class:`~mrptree.planning.kdata.FormationKernel`) and the
+expansion's work arrays ``buf`` (:class:`~mrptree.planning.kdata.SegmentBuffers`).
 The team state is flat: UAV states (nA x 12) then UGV states (nG x 5).
 """
 
@@ -77,26 +79,25 @@ def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
     the last three: the smallest same-type (UAV, UGV) and cross pair distance minus
     rho, for pairs closer than rho (inf when every pair is farther than rho).
     """
-    radA = tm[3]
-    radG = tm[6]
-    consts = tm[10]
+    radA = tm.radA
+    radG = tm.radG
     for i in range(nA):
         o = 12 * i
         posA[i, 0] = x[o]
         posA[i, 1] = x[o + 1]
         posA[i, 2] = x[o + 2]
-        slack[i] = clearance3(posA[i], tm[7], tm[9]) - radA[i]
+        slack[i] = clearance3(posA[i], tm.boxes3, tm.size) - radA[i]
     base = 12 * nA
     for i in range(nG):
         o = base + 5 * i
         posG[i, 0] = x[o]
         posG[i, 1] = x[o + 1]
-        slack[nA + i] = clearance2(x[o], x[o + 1], tm[8], tm[9]) - radG[i]
-    slack[nA + nG] = _pair_min(posA, consts[0], 3) - consts[0]
-    slack[nA + nG + 1] = _pair_min(posG, consts[1], 2) - consts[1]
+        slack[nA + i] = clearance2(x[o], x[o + 1], tm.boxes2, tm.size) - radG[i]
+    slack[nA + nG] = _pair_min(posA, tm.rho_uav, 3) - tm.rho_uav
+    slack[nA + nG + 1] = _pair_min(posG, tm.rho_ugv, 2) - tm.rho_ugv
     dmin = np.inf
-    if consts[3] > 0.5:
-        r2 = consts[2] * consts[2]
+    if tm.pairs_all:
+        r2 = tm.rho_cross * tm.rho_cross
         for i in range(nA):
             for j in range(nG):
                 dx = posA[i, 0] - posG[j, 0]
@@ -105,7 +106,7 @@ def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
                 if d2 < r2 and d2 < dmin:
                     dmin = d2
         if dmin < np.inf:
-            dmin = np.sqrt(dmin) - consts[2]
+            dmin = np.sqrt(dmin) - tm.rho_cross
     slack[nA + nG + 2] = dmin
     return slack
 
@@ -147,13 +148,18 @@ def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compile
     posG = np.empty((nG, 2))
     cur = np.empty(nS)
     team_slack(x0, nA, nG, tm, posA, posG, cur)
-    margin = tm[10][7]
-    pm = tm[10][8]
+    margin = tm.margin
+    pm = tm.pair_margin
     tol = RATCHET_TOLERANCE_M
     for i in range(nA + nG):
         out[i] = _first_floor(cur[i], -margin + HARD_CLEARANCE_M, tol)
     for q in range(3):
-        rho = tm[10][q] - pm
+        if q == 0:
+            rho = tm.rho_uav - pm
+        elif q == 1:
+            rho = tm.rho_ugv - pm
+        else:
+            rho = tm.rho_cross - pm
         out[nA + nG + q] = _first_floor(
             cur[nA + nG + q], -pm - (1.0 - HARD_PAIR_FRACTION) * rho, tol
         )
@@ -205,14 +211,13 @@ def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, floor, out): 
     Returns False at the first infeasible step (``out`` then holds that state).
     ``floor`` (the state part of the floors, updated in place) is checked each step.
     """
-    PA = tm[0]
-    KA = tm[1]
-    CA = tm[2]
-    PG = tm[4]
-    CG = tm[5]
-    consts = tm[10]
-    dt = consts[4]
-    nsub = int(consts[5])
+    PA = tm.PA
+    KA = tm.KA
+    CA = tm.CA
+    PG = tm.PG
+    CG = tm.CG
+    dt = tm.dt
+    nsub = tm.substeps
     for i in range(x.shape[0]):
         out[i] = x[i]
     ua = np.empty(4)
@@ -250,7 +255,13 @@ def team_cycle(x, refA, refG, nA, nG, tm, wind, check, posA, posG, floor, out): 
 
 
 @njit(cache=True)
-def formation_refs(c, heading, SA, bA, yawA, SG, bG, refA, refG):  # pragma: no cover
+def formation_refs(c, heading, fk, refA, refG):  # pragma: no cover - compiled
+    """Slot references of the formation ``fk`` at centre ``c`` (UGVs at ``heading``)."""
+    SA = fk.SA
+    bA = fk.bA
+    yawA = fk.yawA
+    SG = fk.SG
+    bG = fk.bG
     nA = SA.shape[0]
     nG = SG.shape[0]
     D = c.shape[0]
@@ -273,13 +284,13 @@ def formation_refs(c, heading, SA, bA, yawA, SG, bG, refA, refG):  # pragma: no 
 @njit(cache=True)
 def refs_free(refA, refG, tm):  # pragma: no cover - compiled
     """Alg. 1 line 8: every reference point lies in W_free."""
-    radA = tm[3]
-    radG = tm[6]
+    radA = tm.radA
+    radG = tm.radG
     for i in range(refA.shape[0]):
-        if not point_free3(refA[i, :3], radA[i], tm[7], tm[9]):
+        if not point_free3(refA[i, :3], radA[i], tm.boxes3, tm.size):
             return False
     for i in range(refG.shape[0]):
-        if not point_free2(refG[i, 0], refG[i, 1], radG[i], tm[8], tm[9]):
+        if not point_free2(refG[i, 0], refG[i, 1], radG[i], tm.boxes2, tm.size):
             return False
     return True
 
@@ -289,9 +300,9 @@ def ref_slack(refA, refG, tm, out):  # pragma: no cover - compiled
     """Clearance minus planning radius of every reference point (Alg. 1 line 8)."""
     nA = refA.shape[0]
     for i in range(nA):
-        out[i] = clearance3(refA[i, :3], tm[7], tm[9]) - tm[3][i]
+        out[i] = clearance3(refA[i, :3], tm.boxes3, tm.size) - tm.radA[i]
     for i in range(refG.shape[0]):
-        out[nA + i] = clearance2(refG[i, 0], refG[i, 1], tm[8], tm[9]) - tm[6][i]
+        out[nA + i] = clearance2(refG[i, 0], refG[i, 1], tm.boxes2, tm.size) - tm.radG[i]
 
 
 STOP_CYCLES = 15
@@ -333,39 +344,26 @@ def safe_stop(x0, floor0, nA, nG, tm, n_cycles):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _segment(
-    c0,
-    h0,
-    x0,
-    f0,
-    s,
-    goal_c,
-    goal_r,
-    SA,
-    bA,
-    yawA,
-    SG,
-    bG,
-    tm,
-    n_max,
-    gain,
-    vmax,
-    turn_r,
-    vrev,
-    rev,
-    eps,
-    out_c,
-    out_h,
-    out_x,
-    out_f,
-):  # pragma: no cover - compiled
+def _segment(c0, h0, x0, f0, s, fk, tm, rev, eps, buf):  # pragma: no cover - compiled
     """One segment of :func:`expand_segment`, forward or (``rev``) backing up."""
-    nA = SA.shape[0]
+    SG = fk.SG
+    nA = fk.SA.shape[0]
     nG = SG.shape[0]
+    gain = fk.gain
+    vmax = fk.speed
+    turn_r = fk.turn_radius
+    vrev = fk.reverse_speed
+    goal_c = fk.goal_c
+    goal_r = fk.goal_r
+    out_c = buf.C
+    out_h = buf.H
+    out_x = buf.X
+    out_f = buf.F
+    n_max = out_c.shape[0]
     dubins = nG > 0 and turn_r > 0.0
     nS = nA + nG + 3
     D = c0.shape[0]
-    cycle = tm[10][6]
+    cycle = tm.cycle
     c = c0.copy()
     h = h0
     x = x0.copy()
@@ -420,7 +418,7 @@ def _segment(
                     h = math.atan2(my, mx)
             for d in range(D):
                 c[d] += (s[d] - c[d]) / dist * step
-        formation_refs(c, h, SA, bA, yawA, SG, bG, refA, refG)
+        formation_refs(c, h, fk, refA, refG)
         ref_slack(refA, refG, tm, rcur)
         if not ratchet_ok(rcur, rfloor):
             break
@@ -449,50 +447,31 @@ def _segment(
 
 
 @njit(cache=True)
-def expand_segment(
-    c0,
-    h0,
-    x0,
-    f0,
-    s,
-    goal_c,
-    goal_r,
-    SA,
-    bA,
-    yawA,
-    SG,
-    bG,
-    tm,
-    n_max,
-    gain,
-    vmax,
-    turn_r,
-    vrev,
-    eps,
-    out_c,
-    out_h,
-    out_x,
-    out_f,
-):  # pragma: no cover - compiled
+def expand_segment(c0, h0, x0, f0, s, fk, tm, eps, buf):  # pragma: no cover - compiled
     """Alg. 1 lines 4-15 from one node toward sample ``s``; returns the number of nodes.
 
-    The centre follows ``c' = gain (s - c)`` with speed limit ``vmax``, discretised at the
-    cycle. With UGVs and ``turn_r > 0`` it moves along its heading ``h``, turning toward
-    the sample with curvature at most ``1 / turn_r`` (x, y are the centre's first two
-    coordinates, as in the ground formations); when driving forward gives no node, the
-    segment backs up instead (speed limit ``vrev``), like a car manoeuvring out of a
-    dead end. Every cycle the team is propagated in closed loop (w = 0) and, if feasible
-    and the references are in W_free (against the parent's floors ``f0``, see
-    :func:`ratchet_ok`), a node (centre, heading, team state, floors) is written.
-    Stops at the first infeasible step, when the centre reaches the sample (``eps``), or
-    when it enters the goal disc (``goal_c``, ``goal_r`` on the first two coordinates).
-    The segment is then trimmed back to its last node from which the safety action is
-    feasible (:func:`safe_stop`).
+    The node is (centre ``c0``, heading ``h0``, team state ``x0``, floors ``f0``); the
+    formation ``fk`` is a :class:`~mrptree.planning.kdata.FormationKernel`, the team
+    ``tm`` a :class:`~mrptree.planning.kdata.TeamKernel`, and the nodes are written into
+    the rows of ``buf`` (a :class:`~mrptree.planning.kdata.SegmentBuffers`, whose length
+    is the most nodes a segment may have).
+
+    The centre follows ``c' = gain (s - c)`` with speed limit ``fk.speed``, discretised at
+    the cycle. With UGVs and ``fk.turn_radius > 0`` it moves along its heading ``h``,
+    turning toward the sample with curvature at most ``1 / turn_radius`` (x, y are the
+    centre's first two coordinates, as in the ground formations); when driving forward
+    gives no node, the segment backs up instead (speed limit ``fk.reverse_speed``), like a
+    car manoeuvring out of a dead end. Every cycle the team is propagated in closed loop
+    (w = 0) and, if feasible and the references are in W_free (against the parent's
+    floors ``f0``, see :func:`ratchet_ok`), a node (centre, heading, team state, floors)
+    is written. Stops at the first infeasible step, when the centre reaches the sample
+    (``eps``), or when it enters the goal disc (``fk.goal_c``, ``fk.goal_r`` on the first
+    two coordinates). The segment is then trimmed back to its last node from which the
+    safety action is feasible (:func:`safe_stop`).
     """
-    args = (c0, h0, x0, f0, s, goal_c, goal_r, SA, bA, yawA, SG, bG, tm, n_max, gain)
-    m = _segment(*args, vmax, turn_r, vrev, False, eps, out_c, out_h, out_x, out_f)
-    if m == 0 and SG.shape[0] > 0 and turn_r > 0.0 and vrev > 0.0:
-        m = _segment(*args, vmax, turn_r, vrev, True, eps, out_c, out_h, out_x, out_f)
+    m = _segment(c0, h0, x0, f0, s, fk, tm, False, eps, buf)
+    if m == 0 and fk.SG.shape[0] > 0 and fk.turn_radius > 0.0 and fk.reverse_speed > 0.0:
+        m = _segment(c0, h0, x0, f0, s, fk, tm, True, eps, buf)
     return m
 
 
@@ -558,6 +537,6 @@ def hash_nodes(C, H, X, keys, pkeys, out):  # pragma: no cover - compiled
 def refs_free_mask(refA, refG, tm, maskA, maskG):  # pragma: no cover - compiled
     """Per-robot version of :func:`refs_free`."""
     for i in range(refA.shape[0]):
-        maskA[i] = point_free3(refA[i, :3], tm[3][i], tm[7], tm[9])
+        maskA[i] = point_free3(refA[i, :3], tm.radA[i], tm.boxes3, tm.size)
     for i in range(refG.shape[0]):
-        maskG[i] = point_free2(refG[i, 0], refG[i, 1], tm[6][i], tm[8], tm[9])
+        maskG[i] = point_free2(refG[i, 0], refG[i, 1], tm.radG[i], tm.boxes2, tm.size)

@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from mrptree.planning.kdata import TeamKernel
+
 
 # -- transcendental helpers ---------------------------------------------------------------
 def _atan2(y: np.ndarray, x: np.ndarray, exact: bool) -> np.ndarray:
@@ -278,19 +280,19 @@ def team_step(
     xG: np.ndarray,
     refA: np.ndarray,
     refG: np.ndarray,
-    tm: tuple,
+    tm: TeamKernel,
     wind: np.ndarray,
     exact: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One integration step (``control_dt``) of every robot: u = K(r, x), then RK4.
 
     ``xA`` (nA, 12), ``xG`` (nG, 5), ``refA`` (nA, 4), ``refG`` (nG, 3); ``tm`` is the
-    kernel tuple of :meth:`mrptree.team.Team.kernel_tuple`; ``wind`` (3,) acts on UAVs.
+    kernel record of :meth:`mrptree.team.Team.kernel_tuple`; ``wind`` (3,) acts on UAVs.
     Returns the new ``(xA, xG)``.
     """
-    PA, KA, CA = tm[0], tm[1], tm[2]
-    PG, CG = tm[4], tm[5]
-    dt = float(tm[10][4])
+    PA, KA, CA = tm.PA, tm.KA, tm.CA
+    PG, CG = tm.PG, tm.CG
+    dt = float(tm.dt)
     if xA.shape[0]:
         uA = quad_control_np(xA, refA, KA, CA, exact)
         xA = quad_rk4_np(xA, uA, wind, PA, dt)
@@ -316,13 +318,13 @@ def team_cycle_np(
     refG: np.ndarray,
     nA: int,
     nG: int,
-    tm: tuple,
+    tm: TeamKernel,
     wind: np.ndarray,
     exact: bool = True,
 ) -> np.ndarray:
     """``team_cycle(..., check=False, ...)`` in NumPy: one planner cycle, flat state in/out."""
     xA, xG = split_state(x, nA, nG)
-    for _ in range(int(tm[10][5])):
+    for _ in range(int(tm.substeps)):
         xA, xG = team_step(xA, xG, refA, refG, tm, wind, exact)
     return join_state(xA, xG)
 
@@ -333,7 +335,7 @@ def team_rollout_np(
     refsG: np.ndarray,
     nA: int,
     nG: int,
-    tm: tuple,
+    tm: TeamKernel,
     wind: np.ndarray,
     exact: bool = True,
 ) -> np.ndarray:
@@ -341,7 +343,7 @@ def team_rollout_np(
     L = refsA.shape[0]
     xA, xG = split_state(x, nA, nG)
     out = np.empty((L, 12 * nA + 5 * nG))
-    nsub = int(tm[10][5])
+    nsub = int(tm.substeps)
     for j in range(L):
         for _ in range(nsub):
             xA, xG = team_step(xA, xG, refsA[j], refsG[j], tm, wind, exact)

@@ -1,0 +1,154 @@
+"""Named kernel data: the records passed to the compiled kernels (:mod:`.kernels`).
+
+The kernels take a few :class:`typing.NamedTuple` records instead of long positional
+argument lists (numba types a heterogeneous NamedTuple field by field, so reading a field
+in a kernel costs what indexing a tuple did):
+
+* :class:`TeamKernel` (``tm``): the robots' packed parameters, the obstacles, the
+  workspace and the constants of the constraints and the integration, restricted to the
+  robots of a stage (built by :meth:`mrptree.team.Team.kernel_tuple`);
+* :class:`FormationKernel` (``fk``): a stage's formation map (slots of Eq. 19), its
+  centre's motion limits and the stage goal (built by :func:`formation_kernel`);
+* :class:`SegmentBuffers` (``buf``): the work arrays an expansion writes its nodes into
+  (built by :func:`segment_buffers`).
+
+This module holds data only; it does not import numba.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from mrptree.formation import Formation
+
+
+class TeamKernel(NamedTuple):
+    """The team for the kernels (``tm``); per-robot rows are in team order."""
+
+    PA: np.ndarray
+    """UAV model parameters (nA, 16)."""
+    KA: np.ndarray
+    """UAV controller gains (nA, 4, 12)."""
+    CA: np.ndarray
+    """UAV controller constants (nA, 5)."""
+    radA: np.ndarray
+    """UAV planning radii, body + obstacle margin (nA,)."""
+    PG: np.ndarray
+    """UGV model parameters (nG, 7)."""
+    CG: np.ndarray
+    """UGV controller constants (nG, 6)."""
+    radG: np.ndarray
+    """UGV planning radii, body + obstacle margin (nG,)."""
+    boxes3: np.ndarray
+    """Obstacle boxes for the UAVs (m, 6)."""
+    boxes2: np.ndarray
+    """Obstacle boxes low enough to block the UGVs (m2, 6)."""
+    size: np.ndarray
+    """Workspace size (3,)."""
+    rho_uav: float
+    """UAV-UAV separation rho + pair margin (m)."""
+    rho_ugv: float
+    """UGV-UGV separation rho + pair margin (m)."""
+    rho_cross: float
+    """UAV-UGV separation (the smaller rho) + pair margin (m)."""
+    pairs_all: bool
+    """Whether cross-type (UAV-UGV) pairs are constrained too."""
+    dt: float
+    """Control (integration) step (s)."""
+    substeps: int
+    """Integration steps per planner cycle."""
+    cycle: float
+    """Planner cycle Delta T (s)."""
+    margin: float
+    """Obstacle margin included in the planning radii (m)."""
+    pair_margin: float
+    """Pair margin included in the rho fields (m)."""
+
+    def with_obstacles(self, boxes3: np.ndarray, boxes2: np.ndarray) -> TeamKernel:
+        """The same team with other obstacle boxes (C-contiguous copies)."""
+        return self._replace(
+            boxes3=np.ascontiguousarray(boxes3, dtype=np.float64),
+            boxes2=np.ascontiguousarray(boxes2, dtype=np.float64),
+        )
+
+
+class FormationKernel(NamedTuple):
+    """A stage's formation for the kernels (``fk``): slot map, motion limits, goal."""
+
+    SA: np.ndarray
+    """UAV slot map (nA, 3, D): slot = SA c + bA."""
+    bA: np.ndarray
+    """UAV slot offsets (nA, 3)."""
+    yawA: np.ndarray
+    """UAV slot yaws (nA,)."""
+    SG: np.ndarray
+    """UGV slot map (nG, 2, D)."""
+    bG: np.ndarray
+    """UGV slot offsets (nG, 2)."""
+    gain: float
+    """First-order gain of the centre (1/s)."""
+    speed: float
+    """Centre speed limit (m/s)."""
+    turn_radius: float
+    """Smallest radius of the centre's path (m; 0 = no limit)."""
+    reverse_speed: float
+    """Centre speed limit when backing up (m/s; 0 = never)."""
+    goal_c: np.ndarray
+    """Centre of the stage's goal disc (x, y)."""
+    goal_r: float
+    """Radius of the goal disc (m; inf when there is none)."""
+
+
+def formation_kernel(
+    f: Formation, goal_c: np.ndarray | None = None, goal_r: float = np.inf
+) -> FormationKernel:
+    """The :class:`FormationKernel` of formation ``f`` with goal disc (``goal_c``, ``goal_r``).
+
+    Without a goal (``goal_c`` None) the disc is empty: radius 0 at infinity, so no
+    segment stops at it.
+    """
+    gc = np.full(2, np.inf) if goal_c is None else goal_c
+    gr = 0.0 if goal_c is None else goal_r
+    return FormationKernel(
+        f.SA,
+        f.bA,
+        f.yawA,
+        f.SG,
+        f.bG,
+        float(f.gain),
+        float(f.speed),
+        float(f.turn_radius),
+        float(f.reverse_speed),
+        np.ascontiguousarray(gc, dtype=np.float64),
+        float(gr),
+    )
+
+
+class SegmentBuffers(NamedTuple):
+    """Work arrays of one expansion (``buf``); their length is the horizon in nodes."""
+
+    C: np.ndarray
+    """Centres (n_max, D)."""
+    H: np.ndarray
+    """Headings (n_max,)."""
+    X: np.ndarray
+    """Team states (n_max, nx)."""
+    F: np.ndarray
+    """Constraint floors (n_max, nf)."""
+
+
+def segment_buffers(n_max: int, dim: int, nx: int, nf: int) -> SegmentBuffers:
+    return SegmentBuffers(
+        np.empty((n_max, dim)), np.empty(n_max), np.empty((n_max, nx)), np.empty((n_max, nf))
+    )
+
+
+__all__ = [
+    "FormationKernel",
+    "SegmentBuffers",
+    "TeamKernel",
+    "formation_kernel",
+    "segment_buffers",
+]
