@@ -116,18 +116,20 @@ def test_trees_identical_across_processes(sar1):
 
 
 def test_safety_action_when_obstacles_block_every_path(sar1_quiet):
-    """Walls appear all around the UAV: the lazy check empties the path, the UAV stops
-    (safety action) without touching them, and the team recovers once they are gone."""
+    """Walls appear close around the UAV (1.5 m inside, too tight to plan in: the
+    sampler and the cost-to-go know the walls, so a roomier cage is simply planned in):
+    the lazy check empties the path, the UAV stops (safety action) without touching
+    them, and the team recovers once they are gone."""
     cage: list[np.ndarray] = []
 
     def appear(runner):
         x, y = runner.sim.xA[0, :2]
         boxes = np.array(
             [
-                [x - 3.0, y + 2.5, 0.0, x + 3.0, y + 3.0, 5.0],
-                [x - 3.0, y - 3.0, 0.0, x + 3.0, y - 2.5, 5.0],
-                [x - 3.0, y - 3.0, 0.0, x - 2.5, y + 3.0, 5.0],
-                [x + 2.5, y - 3.0, 0.0, x + 3.0, y + 3.0, 5.0],
+                [x - 2.0, y + 1.5, 0.0, x + 2.0, y + 2.0, 5.0],
+                [x - 2.0, y - 2.0, 0.0, x + 2.0, y - 1.5, 5.0],
+                [x - 2.0, y - 2.0, 0.0, x - 1.5, y + 2.0, 5.0],
+                [x + 1.5, y - 2.0, 0.0, x + 2.0, y + 2.0, 5.0],
             ]
         )
         cage.append(boxes)
