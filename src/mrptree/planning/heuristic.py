@@ -5,9 +5,10 @@
 * ``geodesic``: the shortest obstacle-avoiding distance for the formation centre,
   from a grid (default 0.5 m) whose cells are free when every robot's slot is in W_free
   (for a 3D UAV centre: free at some altitude of the sample range), solved once per
-  stage with Dijkstra (SciPy's csgraph) from the goal cells. A greedy Euclidean choice
-  walks a formation into the dead end behind an obstacle that lies on the straight line
-  to the goal; the geodesic one goes around. Both are pure functions of shared data, so
+  stage, and again when obstacles change (:meth:`mrptree.agent.Agent.set_extra_obstacles`),
+  with Dijkstra (SciPy's csgraph) from the goal cells. A greedy Euclidean choice walks a
+  formation into the dead end behind an obstacle that lies on the straight line to the
+  goal; the geodesic one goes around. Both are pure functions of shared data, so
   every robot ranks the nodes identically.
 """
 
