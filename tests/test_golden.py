@@ -7,7 +7,7 @@ of them fails here instead of as a fingerprint mismatch between robots in the fi
 
 How the values were produced (2026-12-15, branch ``tests`` at 31efe64, numpy/numba of
 /work/main/.venv): the snippets in each test, printing ``repr(float(v))`` of every
-coordinate (S(k)) and ``agent.fp_history`` / ``summary["tree_fingerprint"]`` (runs). If
+coordinate (S(k)) and ``agent.fp_history`` / ``summary.tree_fingerprint`` (runs). If
 one changes *on purpose* (a new sampler, a new hash, a new planner rule), regenerate the
 values with the same snippets and say so in the commit; if it changes without a reason,
 two robots on different software would disagree.
@@ -82,7 +82,7 @@ GOLDEN_RAW = {
 
 # MissionRunner(load_scenario("sar_1uav_4ugv"), planners=..., max_duration_s=8).run():
 # 80 cycles with the scenario's default noise; fp_history[t] for t = 0, 10, ..., 70 and
-# the final summary["tree_fingerprint"] (the same for "shared" and "per-robot").
+# the final summary.tree_fingerprint (the same for "shared" and "per-robot").
 GOLDEN_FP_EVERY_10 = {
     0: 16340060246883166819,
     10: 17691666997407639357,
@@ -181,9 +181,9 @@ def short_runs():
 @pytest.mark.parametrize("planners", ["shared", "per-robot"])
 def test_golden_fingerprint_history(short_runs, planners):
     r, res = short_runs[planners]
-    assert res.summary["cycles"] == GOLDEN_CYCLES
-    assert res.summary["fingerprint_mismatches"] == 0
-    assert res.summary["tree_fingerprint"] == GOLDEN_FINAL_FP
+    assert res.summary.cycles == GOLDEN_CYCLES
+    assert res.summary.network.fingerprint_mismatches == 0
+    assert res.summary.tree_fingerprint == GOLDEN_FINAL_FP
     for agent in r.agents:
         h = agent.fp_history
         assert sorted(h) == list(range(GOLDEN_CYCLES))

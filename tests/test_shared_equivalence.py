@@ -20,17 +20,18 @@ TRAJECTORY_KEYS = ("true_uav", "true_ugv", "meas_uav", "meas_ugv", "ref_uav", "r
 
 
 def _cage_events():
-    """A cage appears around the UAV at 3.5 s and vanishes at 9 s: safety actions, resets."""
+    """A cage too tight to plan in appears around the UAV at 3.5 s and vanishes at 9 s:
+    safety actions and tree resets."""
 
     def appear(runner: MissionRunner) -> None:
         x, y = runner.sim.xA[0, :2]
         runner.set_extra_obstacles(
             np.array(
                 [
-                    [x - 3.0, y + 2.5, 0.0, x + 3.0, y + 3.0, 5.0],
-                    [x - 3.0, y - 3.0, 0.0, x + 3.0, y - 2.5, 5.0],
-                    [x - 3.0, y - 3.0, 0.0, x - 2.5, y + 3.0, 5.0],
-                    [x + 2.5, y - 3.0, 0.0, x + 3.0, y + 3.0, 5.0],
+                    [x - 2.0, y + 1.5, 0.0, x + 2.0, y + 2.0, 5.0],
+                    [x - 2.0, y - 2.0, 0.0, x + 2.0, y - 1.5, 5.0],
+                    [x - 2.0, y - 2.0, 0.0, x - 1.5, y + 2.0, 5.0],
+                    [x + 1.5, y - 2.0, 0.0, x + 2.0, y + 2.0, 5.0],
                 ]
             )
         )
