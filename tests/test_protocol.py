@@ -1,0 +1,130 @@
+"""The decentralized protocol under loss, delay and unequal budgets (determinism rules 2, 4, 6).
+
+- k_team is a lower bound over every live peer (its last known k): a lost message from the
+  slowest robot never lifts k_team above the team's true minimum (unless the clamp at the
+  root's k, which is counted, raised it);
+- a late message's fingerprint is checked against the receiver's tree of that tick, so a
+  divergence is never silent even when every message is late;
+- under loss with unequal budgets, the trees agree, or every disagreement is detected in the
+  next cycle by each agent that hears from a peer holding another tree.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from mrptree.sim.run import MissionRunner
+
+BUDGETS = {0: 7, 1: 30, 2: 22, 3: 30, 4: 14}
+
+
+def _record_cycles(runner: MissionRunner) -> dict[int, list[tuple[int, int, int, bool]]]:
+    """Per agent: (tick, k at cycle entry = the k it published, k_team used for the cut,
+    clamped). Cycles that reset the tree (resync, stage switch) report the k after the reset's
+    expansion as k_team: they are left out."""
+    rec: dict[int, list[tuple[int, int, int, bool]]] = defaultdict(list)
+    for i, agent in enumerate(runner.agents):
+        inner = agent.cycle
+
+        def cycle(tick, team_meas, k_others, _i=i, _a=agent, _inner=inner):
+            k_in = _a.k
+            res = _inner(tick, team_meas, k_others)
+            if not any(e == "resync" or e.endswith(" begins") for e in res.events):
+                rec[_i].append((tick, k_in, res.k_team, res.k_clamped))
+            return res
+
+        agent.cycle = cycle  # type: ignore[method-assign]
+    return rec
+
+
+@pytest.mark.timeout(600)
+def test_k_team_never_exceeds_the_true_team_minimum_under_loss(sar1):
+    r = MissionRunner(sar1, planners="per-robot", budgets=BUDGETS, loss=0.3, max_duration_s=8.0)
+    rec = _record_cycles(r)
+    res = r.run()
+    assert res.summary.network.messages_dropped > 50  # the slowest robot's messages get lost
+    true_min = {}
+    for rows in rec.values():
+        for tick, k_in, _, _ in rows:
+            true_min[tick] = min(true_min.get(tick, k_in), k_in)
+    checked = 0
+    for rows in rec.values():
+        for tick, _, k_team, clamped in rows:
+            if not clamped:
+                assert k_team <= true_min[tick], (tick, k_team, true_min[tick])
+                checked += 1
+    assert checked > 0.5 * sum(len(v) for v in rec.values())
+
+
+@pytest.mark.timeout(600)
+def test_late_messages_are_fingerprint_checked(sar1):
+    """Every message arrives one cycle late; one agent's tree is made to differ."""
+
+    def diverge(runner: MissionRunner) -> None:
+        # a box only robot 3's agent knows of, in front of the team: its tree alone changes
+        lead = runner.agents[0]
+        c = lead.tree.C[lead.best_path()[-1]]
+        runner.agents[3].set_extra_obstacles(
+            np.array([[c[0] - 1.0, c[1] - 1.0, 0.0, c[0] + 1.0, c[1] + 1.0, 6.0]])
+        )
+
+    r = MissionRunner(
+        sar1,
+        planners="per-robot",
+        delay_s=sar1.timing.cycle_s,
+        max_duration_s=5.0,
+        events={20: diverge},
+        resync=False,
+    )
+    res = r.run()
+    net = res.summary.network
+    # each message but the last tick's reaches its 4 receivers one tick late
+    assert net.messages_late == 4 * (net.messages - 5)
+    assert net.fingerprint_disagreement_ticks > 0, "the test did not make the trees differ"
+    first = min(
+        t for t in range(res.summary.cycles) if len({a.fp_history[t] for a in r.agents}) > 1
+    )
+    assert net.late_fingerprint_mismatches > 0
+    detected = min(t for c in r.cores for t in c.mismatch_ticks)
+    # the message of tick first+1 carries the tree after `first` and arrives a cycle late
+    assert detected == first + 2
+
+
+@pytest.mark.timeout(900)
+def test_under_loss_with_unequal_budgets_divergence_is_detected_within_one_cycle(sar1):
+    delivered: dict[int, set[tuple[int, int]]] = defaultdict(set)
+
+    def record(tick, receiver, sender, state):
+        delivered[tick].add((receiver, sender))
+        return state
+
+    r = MissionRunner(
+        sar1,
+        planners="per-robot",
+        budgets=BUDGETS,
+        loss=0.2,
+        max_duration_s=20.0,
+        tamper=record,
+    )
+    res = r.run()
+    T = res.summary.cycles
+    detected_at = defaultdict(set)  # tick -> agents that detected a mismatch
+    for i, c in enumerate(r.cores):
+        for t in c.mismatch_ticks:
+            detected_at[t].add(i)
+    disagreements = 0
+    for t in range(T - 1):
+        fps = [a.fp_history[t] for a in r.agents]
+        if len(set(fps)) == 1:
+            continue
+        disagreements += 1
+        for recv, send in delivered[t + 1]:
+            if fps[recv] != fps[send]:
+                # a peer holding another tree was heard: the receiver must have noticed
+                assert recv in detected_at[t + 1], (t, recv, send)
+    # loss at 20 % with unequal budgets does make trees differ: the check is not vacuous
+    assert disagreements > 0
+    assert res.summary.network.resyncs > 0
