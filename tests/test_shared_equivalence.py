@@ -102,6 +102,8 @@ def test_shortened_24_robot_mission_is_the_same_both_ways():
 
 def test_auto_mode_uses_the_shortcut_only_for_equal_budgets(sar1):
     assert shared_is_exact(sar1)
-    robots = [r.model_copy(update={"samples_per_cycle": 30}) if i == 2 else r
-              for i, r in enumerate(sar1.robots)]
+    robots = [
+        r.model_copy(update={"samples_per_cycle": 30}) if i == 2 else r
+        for i, r in enumerate(sar1.robots)
+    ]
     assert not shared_is_exact(sar1.model_copy(update={"robots": robots}))

@@ -159,7 +159,9 @@ class RunSummary:
         for k in TIMING_FIELDS:
             d.pop(k)
         if d["launch"] is not None:
-            d["launch"] = {k: v for k, v in d["launch"].items() if k not in ("per_robot", "recorder")}
+            d["launch"] = {
+                k: v for k, v in d["launch"].items() if k not in ("per_robot", "recorder")
+            }
         return d
 
 
@@ -196,7 +198,10 @@ def prediction_and_tracking_errors(
 
 
 def _stages(
-    names: Sequence[str], tree_reached: Mapping[int, int], reached: Mapping[int, int], cycle_s: float
+    names: Sequence[str],
+    tree_reached: Mapping[int, int],
+    reached: Mapping[int, int],
+    cycle_s: float,
 ) -> tuple[StageSummary, ...]:
     def at(d: Mapping[int, int], i: int) -> float | None:
         return None if d.get(i) is None else round(d[i] * cycle_s, 3)

@@ -84,7 +84,9 @@ class Team:
         return out
 
     @cached_property
-    def _packed(self):
+    def packed(self) -> tuple[np.ndarray, ...]:
+        """Parameter arrays of the compiled kernels: (PA, KA, CA, radA, PG, CG, radG) with
+        the models' parameters, LQR gains, controller limits and body radii per type."""
         nA = self.nA
         PA = np.array([p.array for p in self.params[:nA]]).reshape(nA, 16)
         KA = np.array([c.K for c in self.controllers[:nA]]).reshape(nA, 4, 12)
@@ -110,7 +112,7 @@ class Team:
         """
         if margin is None:
             margin = self.scenario.constraints.obstacle_margin_m
-        PA, KA, CA, radA, PG, CG, radG = self._packed
+        PA, KA, CA, radA, PG, CG, radG = self.packed
         a = np.asarray(activeA, dtype=np.int64)
         g = np.asarray(activeG, dtype=np.int64) - self.nA
         sc = self.scenario

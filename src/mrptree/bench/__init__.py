@@ -56,6 +56,7 @@ if TYPE_CHECKING:  # annotations only: nothing heavy at import time
     from rich.table import Table
 
     from mrptree.agent import CycleResult
+    from mrptree.planning.kdata import TeamKernel
     from mrptree.team import Team
 
 SIZES = (2, 10, 50, 200, 1000)
@@ -176,7 +177,7 @@ def _median(xs: Sequence[float]) -> float:
 
 
 # -- rollout ----------------------------------------------------------------------------------
-def _rollout_setup(n: int) -> tuple[Team, tuple[Any, ...], Any, Any, Any]:
+def _rollout_setup(n: int) -> tuple[Team, TeamKernel, Any, Any, Any]:
     import numpy as np
 
     team = _team(n, "rescue", initial_samples=0)

@@ -112,7 +112,7 @@ def bench_nn_query(
         "insert_total_s": insert_total,
         "insert_mean_us": insert_total / n_nodes * 1e6,
         "bulk_build_s": bulk_build,
-        "buffer_size": int(inc._buf_n),
+        "buffer_size": inc.buffer_size,
     }
 
 

@@ -704,6 +704,11 @@ class NearestIndex:
         """int : Number of slots currently allocated (grows on demand)."""
         return int(self._slot_key.shape[0])
 
+    @property
+    def buffer_size(self) -> int:
+        """int : Points in the insertion buffer (not yet in the k-d tree)."""
+        return int(self._buf_n)
+
     def __len__(self) -> int:
         """Number of alive points."""
         return self._n_alive

@@ -170,7 +170,7 @@ class WorldSim:
         self.eG_p = np.zeros((team.nG, 2))
         self.eG_v = np.zeros(team.nG)
         self._init_walks()
-        PA, KA, CA, radA, PG, CG, radG = team._packed
+        PA, KA, CA, radA, PG, CG, radG = team.packed
         self._pk = (PA, KA, CA, PG, CG)
         self._radA = radA
         self._radG = radG
