@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mrptree.comm.messages import TeamMessage, decode, encode
+from mrptree.comm.transport import MemoryBus
 from mrptree.net.agent_proc import (
     LOG_NAME,
     _LogWriter,
@@ -24,8 +26,6 @@ from mrptree.net.agent_proc import (
     team_key_expr,
 )
 from mrptree.net.launch import merge_logs
-from mrptree.comm.messages import TeamMessage, decode, encode
-from mrptree.comm.transport import MemoryBus
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team

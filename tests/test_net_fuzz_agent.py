@@ -23,10 +23,10 @@ import msgpack
 import numpy as np
 import pytest
 
+from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
 from mrptree.errors import MessageError
 from mrptree.net.agent_proc import load_scenario_arg, read_agent_log, team_key_expr
 from mrptree.net.launch import free_ports, launch
-from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner

@@ -9,7 +9,6 @@ import msgpack
 import numpy as np
 import pytest
 
-from mrptree.errors import MessageError
 from mrptree.comm import messages as m
 from mrptree.comm.messages import (
     MAX_PAYLOAD_BYTES,
@@ -20,6 +19,7 @@ from mrptree.comm.messages import (
     encode,
     load_team_key,
 )
+from mrptree.errors import MessageError
 
 TEAM = "alpha"
 KEY = b"k" * 32

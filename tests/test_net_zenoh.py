@@ -13,9 +13,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from mrptree.errors import MessageError
 from mrptree.comm.messages import TeamMessage, decode, encode
 from mrptree.comm.transport import MemoryBus, Transport
+from mrptree.errors import MessageError
 from mrptree.net.zenoh_transport import ZenohTransport, handshake, zenoh_config
 
 TEAM = "t1"

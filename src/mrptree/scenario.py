@@ -9,6 +9,7 @@ whose message names the file, the field and what is allowed.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from dataclasses import fields as dc_fields
@@ -468,7 +469,7 @@ def bundled_scenarios() -> dict[str, Path]:
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     p = Path(name_or_path)
-    if p.suffix in (".toml", ".yaml", ".yml") or p.exists():
+    if p.suffix in (".toml", ".yaml", ".yml", ".json") or p.exists():
         if not p.exists():
             raise ScenarioError(f"{p}: no such scenario file")
         return p
@@ -481,7 +482,12 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
 
 
 def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
-    """Load a bundled scenario by name, or a TOML/YAML file by path, and validate it."""
+    """Load a bundled scenario by name, or a TOML/YAML/JSON file by path, and validate it.
+
+    A ``.json`` file is a dump of a :class:`Scenario` (``model_dump(mode="json")``): the
+    launcher writes the exact scenario it runs (seed included) that way and hands the file to
+    every agent process, so that all of them plan on the same numbers.
+    """
     path = resolve_scenario_path(name_or_path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -489,6 +495,11 @@ def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
         raise ScenarioError(f"{path}: cannot read the file ({e})") from None
     if path.suffix in (".yaml", ".yml"):
         data = _load_yaml(text, path)
+    elif path.suffix == ".json":
+        try:
+            data = json.loads(text)
+        except ValueError as e:
+            raise ScenarioError(f"{path}: not valid JSON ({e})") from None
     else:
         try:
             data = tomllib.loads(text)

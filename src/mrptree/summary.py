@@ -109,6 +109,22 @@ class LaunchSection:
     per_robot: dict[str, Any]
     kills: list[dict[str, Any]] = field(default_factory=list)
     recorder: dict[str, Any] = field(default_factory=dict)
+    processes: int = 0
+    """Agent processes started."""
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    """Each agent's exit code, by robot id."""
+    mode: str = "lockstep"
+    """``lockstep`` or ``realtime``."""
+    transport: str = "zenoh"
+    authenticated: bool = False
+    """Whether the agents ran with a team HMAC key."""
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    endpoints: list[str] = field(default_factory=list)
+    options: dict[str, Any] = field(default_factory=dict)
+    """The agents' options (:class:`mrptree.net.options.AgentOptions` as a mapping)."""
+    error: str | None = None
+    """Why the launch failed (an agent died, a timeout, an interruption), None if it did not."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +175,9 @@ class RunSummary:
         for k in TIMING_FIELDS:
             d.pop(k)
         if d["launch"] is not None:
-            d["launch"] = {k: v for k, v in d["launch"].items() if k not in ("per_robot", "recorder")}
+            d["launch"] = {
+                k: v for k, v in d["launch"].items() if k not in ("per_robot", "recorder")
+            }
         return d
 
 
@@ -196,7 +214,10 @@ def prediction_and_tracking_errors(
 
 
 def _stages(
-    names: Sequence[str], tree_reached: Mapping[int, int], reached: Mapping[int, int], cycle_s: float
+    names: Sequence[str],
+    tree_reached: Mapping[int, int],
+    reached: Mapping[int, int],
+    cycle_s: float,
 ) -> tuple[StageSummary, ...]:
     def at(d: Mapping[int, int], i: int) -> float | None:
         return None if d.get(i) is None else round(d[i] * cycle_s, 3)

@@ -46,8 +46,9 @@ robots' firewalls. Authentication of the content is done by the team key in
 
 Measured on loopback (eclipse-zenoh 1.10.2): opening a session with these settings takes about
 1.5 ms; with Zenoh's default ``scouting/delay`` a peer with connect endpoints waits about 500 ms
-in ``zenoh.open`` (with multicast on or off). In :func:`handshake` two or three peers have heard
-each other after one heartbeat period (the very first heartbeat usually precedes the link), i.e.
+in ``zenoh.open`` (with multicast on or off). In :func:`~mrptree.net.session.handshake` two or
+three peers have heard each other after one heartbeat period (the very first heartbeat usually
+precedes the link), i.e.
 about 50 ms at the default ``period_s``; the call returns after the 5 linger heartbeats, about
 0.3 s. A peer that dials one that is not up yet connects within ~60 ms of that peer starting,
 thanks to ``connect/retry`` (about 0.7 s with Zenoh's default 1 s initial retry period).
@@ -65,12 +66,17 @@ import weakref
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from mrptree.comm.transport import Transport
+from mrptree.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    MissingDependencyError,
+    TransportError,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     import zenoh
 
-__all__ = ["ZenohTransport", "handshake", "zenoh_config"]
+__all__ = ["ZenohTransport", "zenoh_config"]
 
 _log = logging.getLogger("mrptree.net")
 
@@ -87,7 +93,7 @@ def _import_zenoh() -> Any:
     try:
         import zenoh
     except ImportError as exc:
-        raise ImportError(_INSTALL_HINT) from exc
+        raise MissingDependencyError(_INSTALL_HINT) from exc
     return zenoh
 
 
@@ -138,11 +144,13 @@ def _weak_callback(ref: weakref.ref[ZenohTransport]) -> Callable[[Any], None]:
 
 def _endpoint_list(name: str, endpoints: Sequence[str]) -> list[str]:
     if isinstance(endpoints, str):
-        raise TypeError(f"{name} must be a sequence of endpoint strings, not a single str")
+        raise ConfigurationTypeError(
+            f"{name} must be a sequence of endpoint strings, not a single str"
+        )
     out = [str(e) for e in endpoints]
     for e in out:
         if "/" not in e:
-            raise ValueError(f"{name} endpoint {e!r} is not of the form 'tcp/host:port'")
+            raise ConfigurationError(f"{name} endpoint {e!r} is not of the form 'tcp/host:port'")
     return out
 
 
@@ -160,7 +168,7 @@ def zenoh_config(
     """
     zenoh = _import_zenoh()
     if mode not in _MODES:
-        raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+        raise ConfigurationError(f"mode must be one of {_MODES}, got {mode!r}")
     listen_l = _endpoint_list("listen", listen)
     connect_l = _endpoint_list("connect", connect)
     config = zenoh.Config()
@@ -178,7 +186,9 @@ def zenoh_config(
 
 def _key_chunk(name: str, value: str) -> str:
     if not isinstance(value, str) or not _KEY_CHUNK.match(value):
-        raise ValueError(f"{name} must be non-empty and use only [A-Za-z0-9_.-], got {value!r}")
+        raise ConfigurationError(
+            f"{name} must be non-empty and use only [A-Za-z0-9_.-], got {value!r}"
+        )
     return value
 
 
@@ -188,6 +198,14 @@ class ZenohTransport:
     Received payloads are queued by the subscriber callback (a Zenoh thread) in a thread-safe
     queue of at most ``max_queue`` payloads (the oldest are dropped beyond, counted in
     ``stats["overflow"]``). ``open_time_s`` is how long opening the session took.
+
+    ``reliable`` publishes with Zenoh's ``CongestionControl.BLOCK`` instead of ``DROP``. With
+    ``DROP``, Zenoh discards a message whose transmission queue is not free within
+    ``wait_before_drop`` (1 ms by default); on a loaded computer (five agents on two busy cores)
+    2 of 60 000 deliveries of a 3000-tick run were lost that way, each costing a lockstep timeout
+    and the bit-for-bit equality with the in-process run. Lockstep agents are therefore reliable;
+    realtime agents keep ``DROP`` (a publish must never hold up the 10 Hz loop). Either way the
+    publisher is ``express`` (no batching delay: one small frame per tick).
     """
 
     def __init__(
@@ -201,15 +219,23 @@ class ZenohTransport:
         mode: str = "peer",
         key_prefix: str = "mrptree",
         max_queue: int = 10_000,
+        reliable: bool = False,
     ) -> None:
         zenoh = _import_zenoh()
         _key_chunk("team_id", team_id)
         for chunk in key_prefix.split("/"):
             _key_chunk("key_prefix", chunk)
         if robot_id is not None and (type(robot_id) is not int or not 0 <= robot_id < 65536):
-            raise ValueError(f"robot_id must be None or an int in [0, 65536), got {robot_id!r}")
+            raise ConfigurationError(
+                f"robot_id must be None or an int in [0, 65536), got {robot_id!r}"
+            )
         self.team_id = team_id
         self.robot_id = robot_id
+        self.reliable = bool(reliable)
+        # DROP never blocks the loop (a realtime agent); BLOCK never loses a publish to a busy
+        # transmission queue (a lockstep agent)
+        cc = zenoh.CongestionControl
+        congestion = cc.BLOCK if self.reliable else cc.DROP
         self.key_prefix = key_prefix
         self._base = f"{key_prefix}/{team_id}/robot/"
         self.publish_key = None if robot_id is None else f"{self._base}{robot_id}"
@@ -238,7 +264,7 @@ class ZenohTransport:
             if self.publish_key is not None:
                 self._publisher = self._session.declare_publisher(
                     self.publish_key,
-                    congestion_control=zenoh.CongestionControl.DROP,  # never block the loop
+                    congestion_control=congestion,
                     express=True,  # no batching delay: one small frame per tick
                 )
         except BaseException:
@@ -269,9 +295,11 @@ class ZenohTransport:
 
     def publish(self, payload: bytes) -> None:
         if self._closed:
-            raise RuntimeError("ZenohTransport is closed")
+            raise TransportError("ZenohTransport is closed")
         if self._publisher is None:
-            raise RuntimeError("this ZenohTransport is a recorder (robot_id=None); cannot publish")
+            raise TransportError(
+                "this ZenohTransport is a recorder (robot_id=None); cannot publish"
+            )
         self._publisher.put(bytes(payload))
         self.stats["published"] += 1
 
@@ -329,78 +357,3 @@ class ZenohTransport:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def handshake(
-    transport: Transport,
-    make_heartbeat: Callable[[], bytes],
-    expect: Callable[[bytes], int | None],
-    peers: set[int],
-    *,
-    period_s: float = 0.05,
-    timeout_s: float = 30.0,
-    linger: int = 5,
-) -> set[int]:
-    """Announce ourselves until every robot in ``peers`` has been heard.
-
-    Publishes ``make_heartbeat()`` every ``period_s``; every received payload is passed to
-    ``expect``, which returns the sender's robot id (or ``None`` to ignore it). Once all of
-    ``peers`` are heard, ``linger`` more heartbeats are sent, one per period, so that peers that
-    only just subscribed hear us too; then the set of every id heard is returned. Payloads received
-    during the handshake are consumed. ``expect`` should accept state messages as well as
-    heartbeats: a peer that finished first may already be sending state.
-
-    ``peers`` must not contain the caller's own id (own messages are never received). Raises
-    ``TimeoutError`` naming the missing ids (also in its ``missing`` attribute) after
-    ``timeout_s``.
-    """
-    peers = set(peers)
-    own = getattr(transport, "robot_id", None)
-    if own is not None and own in peers:
-        raise ValueError(f"peers contains this transport's own robot id {own}")
-    if period_s <= 0:
-        raise ValueError("period_s must be > 0")
-    wait = getattr(transport, "wait", None)
-    heard: set[int] = set()
-    t_start = time.monotonic()
-    deadline = t_start + timeout_s
-    remaining_linger: int | None = None  # set once every peer is heard
-
-    def drain() -> None:
-        for payload in transport.receive():
-            sender = expect(payload)
-            if sender is not None:
-                heard.add(sender)
-
-    while True:
-        transport.publish(make_heartbeat())
-        if remaining_linger is not None:
-            remaining_linger -= 1
-            if remaining_linger <= 0:
-                drain()
-                return heard
-        next_beat = time.monotonic() + period_s
-        while True:
-            drain()
-            if remaining_linger is None and peers <= heard:
-                remaining_linger = linger
-                _log.debug(
-                    "handshake heard %s after %.3f s", sorted(heard), time.monotonic() - t_start
-                )
-                if remaining_linger <= 0:
-                    return heard
-            now = time.monotonic()
-            if remaining_linger is None and now >= deadline:
-                missing = sorted(peers - heard)
-                err = TimeoutError(
-                    f"handshake timed out after {timeout_s:g} s; no message from robots {missing}"
-                )
-                err.missing = set(missing)  # type: ignore[attr-defined]
-                raise err
-            if now >= next_beat:
-                break
-            pause = max(0.0, min(next_beat, deadline) - now)
-            if wait is not None:
-                wait(pause)
-            else:
-                time.sleep(min(pause, 0.005))

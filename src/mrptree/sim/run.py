@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from mrptree.agent import Agent
-from mrptree.errors import ConfigurationError
 from mrptree.comm.messages import MessageGuard, TeamMessage, encode
 from mrptree.comm.transport import MemoryBus
+from mrptree.errors import ConfigurationError
 from mrptree.scenario import Scenario
 from mrptree.sim.world_sim import WorldSim
 from mrptree.summary import NetworkSummary, RunSummary, build_summary
@@ -352,4 +352,7 @@ def shared_is_exact(scenario: Scenario) -> bool:
     whole missions, stage switches and safety resets included).
     """
     pl = scenario.planner.samples_per_cycle
-    return len({pl if r.samples_per_cycle is None else r.samples_per_cycle for r in scenario.robots}) == 1
+    return (
+        len({pl if r.samples_per_cycle is None else r.samples_per_cycle for r in scenario.robots})
+        == 1
+    )
