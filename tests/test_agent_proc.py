@@ -16,16 +16,11 @@ import pytest
 
 from mrptree.comm.messages import TeamMessage, decode, encode
 from mrptree.comm.transport import MemoryBus
-from mrptree.net.agent_proc import (
-    LOG_NAME,
-    _LogWriter,
-    load_scenario_arg,
-    read_agent_log,
-    read_snapshots,
-    run_agent,
-    team_key_expr,
-)
+from mrptree.errors import ConfigurationError
+from mrptree.net.agent_proc import AgentProcess, run_agent, team_key_expr
+from mrptree.net.agentlog import LOG_NAME, LogWriter, read_agent_log, read_snapshots
 from mrptree.net.launch import merge_logs
+from mrptree.net.options import AgentOptions
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team
@@ -89,7 +84,8 @@ class WrongFingerprintAt:
 
 
 def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, object]:
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
+    opts = AgentOptions(linger_s=0.0, **kw)
     team = Team(sc)
     bus = MemoryBus()
     outcomes: dict[int, object] = {}
@@ -101,7 +97,7 @@ def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, obj
             if wrap is not None:
                 tr = wrap(rid, tr, sc, team)
             outcomes[rid] = run_agent(sc, rid, transport=tr, out_dir=out / f"robot{rid}",
-                                      key=KEY, linger_s=0.0, **kw)
+                                      key=KEY, options=opts)
         except BaseException as e:  # pragma: no cover - reported below
             errors.append(e)
 
@@ -119,11 +115,11 @@ def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
     outc = run_team_threads(scen, tmp_path, max_duration_s=4.0, peer_timeout_s=30.0)
     assert all(o.reason == "max_duration" and o.exit_code == 0 for o in outc.values())
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     ref = MissionRunner(sc, planners="per-robot", max_duration_s=4.0).run()
     summary, log, snaps = merge_logs(tmp_path, sc)
     for k, a in ref.log.items():
-        if k == "cycle_ms":
+        if k in ("cycle_ms", "plan_ms", "expand_ms"):  # wall-clock timings
             continue
         assert np.array_equal(a, log[k], equal_nan=a.dtype.kind == "f"), k
     team = Team(sc)
@@ -133,10 +129,21 @@ def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
     for k in ("collisions", "min_separation_m", "mean_prediction_error_m",
               "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
               "safety_actions", "mission_complete"):
-        assert summary[k] == ref.summary[k], k
-    assert summary["fingerprint_disagreement_ticks"] == 0
-    assert snaps and snaps[0]["label"] == "initial configuration"
-    assert snaps[-1]["label"] == "end of run"
+        assert getattr(summary, k) == getattr(ref.summary, k), k
+    assert summary.comparable()["network"]["fingerprint_mismatches"] == 0
+    assert summary.network.fingerprint_disagreement_ticks == 0
+    assert summary.network.agents_agree and summary.launch is not None
+    assert summary.launch.dead == []
+    # the lead robot's snapshots are the in-process run's, path (the weighted best path the
+    # team follows) and tree alike
+    assert [s["label"] for s in snaps] == [s["label"] for s in ref.snapshots]
+    assert snaps[0]["label"] == "initial configuration" and snaps[-1]["label"] == "end of run"
+    for a, b in zip(snaps, ref.snapshots, strict=True):
+        assert a["tick"] == b["tick"] and a["stage"] == b["stage"], a["label"]
+        assert np.array_equal(a["path"], b["path"]), a["label"]
+        assert np.array_equal(a["centres"], b["centres"]), a["label"]
+        assert np.array_equal(a["parents"], b["parents"]), a["label"]
+    assert any(len(s["path"]) > 1 for s in snaps)
 
 
 def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Path) -> None:
@@ -166,9 +173,10 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
     a = read_agent_log(tmp_path / "robot0")["ticks"]
     b = read_agent_log(tmp_path / "robot1")["ticks"]
     assert [r["fp"] for r in a] == [r["fp"] for r in b]
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     summary, _, _ = merge_logs(tmp_path, sc)
-    (d,) = summary["dead"]
+    assert summary.launch is not None
+    (d,) = summary.launch.dead
     assert d["robot"] == silent_robot and d["agreed"] and d["removed_at_tick"] == last + D + 1
 
 
@@ -194,7 +202,7 @@ def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
 
 
 def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
-    w = _LogWriter(tmp_path / LOG_NAME)
+    w = LogWriter(tmp_path / LOG_NAME)
     w.write({"type": "header", "robot_id": 0})
     for t in range(3):
         w.write({"type": "tick", "tick": t, "true": np.arange(3.0).tobytes()})
@@ -211,14 +219,19 @@ def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
 
 def test_argument_checks_and_helpers(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
-    sc = load_scenario_arg(scen)
-    assert sc == load_scenario_arg(str(scen))
+    sc = load_scenario(scen)
+    assert sc == load_scenario(str(scen))
     bus = MemoryBus()
-    with pytest.raises(ValueError, match="exactly one"):
-        run_agent(sc, 0, transport=bus.endpoint(0), out_dir=tmp_path, lockstep=True,
-                  realtime=True)
-    with pytest.raises(ValueError, match="robot_id"):
+    with pytest.raises(ConfigurationError, match="mode"):
+        AgentOptions(mode="both")  # type: ignore[arg-type]
+    for bad_opt in ({"peer_timeout_s": 0}, {"dead_after_s": -1.0}, {"realtime_budget": "x"},
+                    {"realtime_chunk": 0}, {"realtime_expand_frac": 1.5}):
+        with pytest.raises(ValueError):  # ConfigurationError is a ValueError
+            AgentOptions(**bad_opt)
+    with pytest.raises(ConfigurationError, match="robot_id"):
         run_agent(sc, 7, transport=bus.endpoint(1), out_dir=tmp_path)
+    with pytest.raises(ValueError, match="robot_id"):
+        AgentProcess(sc, -1, transport=MemoryBus().endpoint(1), out_dir=tmp_path)
     assert team_key_expr("sar 1/uav") == "sar_1_uav"
     assert team_key_expr("") == "team"
     bad = tmp_path / "bad.json"
@@ -226,17 +239,17 @@ def test_argument_checks_and_helpers(tmp_path: Path) -> None:
     from mrptree.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"bad\.json"):
-        load_scenario_arg(bad)
+        load_scenario(bad)
     bad.write_text("{not json", encoding="utf-8")
     with pytest.raises(ScenarioError, match=r"bad\.json"):
-        load_scenario_arg(bad)
+        load_scenario(bad)
 
 
 def test_handshake_timeout_ends_with_its_exit_code(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
     bus = MemoryBus()
-    o = run_agent(load_scenario_arg(scen), 0, transport=bus.endpoint(0), out_dir=tmp_path,
-                  handshake_timeout_s=0.3, linger_s=0.0)
+    o = run_agent(load_scenario(scen), 0, transport=bus.endpoint(0), out_dir=tmp_path,
+                  options=AgentOptions(handshake_timeout_s=0.3, linger_s=0.0))
     assert o.reason == "handshake_timeout" and o.exit_code == 3
     L = read_agent_log(tmp_path)
     assert L["end"]["reason"] == "handshake_timeout"
