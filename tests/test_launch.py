@@ -22,8 +22,9 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from mrptree.net.agent_proc import load_scenario_arg, read_agent_log
-from mrptree.net.launch import LaunchError, free_ports, launch, parse_kill
+from mrptree.net.agentlog import read_agent_log
+from mrptree.net.launch import LaunchError, free_ports, launch, launch_options, parse_kill
+from mrptree.net.options import AgentOptions
 from mrptree.net.netcli import agent as agent_cmd
 from mrptree.net.netcli import launch as launch_cmd
 from mrptree.runlog import load_run
@@ -68,10 +69,10 @@ def agent_pids(out: Path, n: int) -> list[int]:
 
 def assert_equal_to_reference(out: Path, ref, sc) -> dict:
     """The launched run in ``out`` equals the in-process run ``ref`` (bit for bit)."""
-    log, _ = load_run(out / "run.npz")
+    log, snaps = load_run(out / "run.npz")
     summary = json.loads((out / "summary.json").read_text())
     for k, a in ref.log.items():
-        if k == "cycle_ms":
+        if k in ("cycle_ms", "plan_ms", "expand_ms"):  # wall-clock timings
             continue
         b = log[k]
         assert a.shape == b.shape, k
@@ -81,8 +82,14 @@ def assert_equal_to_reference(out: Path, ref, sc) -> dict:
         ticks = read_agent_log(out / f"robot{team.order[t]}")["ticks"]
         assert len(ticks) == len(ref.log["t"])
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
+    want = ref.summary.to_dict()
     for k in SUMMARY_KEYS:
-        assert summary[k] == ref.summary[k], k
+        assert summary[k] == want[k], k
+    # the lead robot's tree snapshots (and the weighted best path drawn) are the in-process ones
+    assert [s["label"] for s in snaps] == [s["label"] for s in ref.snapshots]
+    for a, b in zip(snaps, ref.snapshots, strict=True):
+        assert np.array_equal(a["path"], b["path"]), a["label"]
+        assert np.array_equal(a["centres"], b["centres"]), a["label"]
     return summary
 
 
@@ -95,15 +102,19 @@ def sar():
 @needs_zenoh
 def test_lockstep_launch_equals_in_process_run(tmp_path: Path, sar) -> None:
     t0 = time.perf_counter()
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path, max_duration_s=EQ_DURATION_S)
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path,
+               options=launch_options(5, max_duration_s=EQ_DURATION_S))
     wall = time.perf_counter() - t0
-    assert s["processes"] == 5
-    assert set(s["exit_codes"].values()) == {0}
-    assert s["fingerprint_disagreement_ticks"] == 0
-    assert s["fingerprint_mismatches"] == 0 and s["agents_agree"]
-    assert s["messages_dropped"] == 0 and s["messages_late"] == 0
-    assert s["messages_rejected"] == {} or set(s["messages_rejected"]) <= {"stale"}
-    assert s["authenticated"]
+    assert s.launch is not None and s.launch.processes == 5
+    assert set(s.launch.exit_codes.values()) == {0}
+    net = s.network
+    assert net.fingerprint_disagreement_ticks == 0
+    assert net.fingerprint_mismatches == 0 and net.agents_agree
+    assert net.late_fingerprint_mismatches == 0
+    assert net.messages_dropped == 0 and net.messages_late == 0
+    assert net.messages_rejected == {} or set(net.messages_rejected) <= {"stale"}
+    assert s.launch.authenticated and s.launch.dead == []
+    assert s.launch.options["mode"] == "lockstep" and s.launch.options["exit_with_parent"]
     ref = MissionRunner(sar, planners="per-robot", max_duration_s=EQ_DURATION_S).run()
     assert_equal_to_reference(tmp_path, ref, sar)
     log, _ = load_run(tmp_path / "run.npz")
@@ -122,15 +133,16 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
     t0 = time.perf_counter()
     s = launch("sar_1uav_4ugv", out_dir=tmp_path)
     wall = time.perf_counter() - t0
-    print(f"\nfull launch of sar_1uav_4ugv: complete {s['mission_complete']} at "
-          f"{s['completion_time_s']} s mission time, {s['cycles']} ticks, {wall:.1f} s wall")
-    assert s["processes"] == 5 and set(s["exit_codes"].values()) == {0}
-    assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
-    assert s["agents_agree"]
+    print(f"\nfull launch of sar_1uav_4ugv: complete {s.mission_complete} at "
+          f"{s.completion_time_s} s mission time, {s.cycles} ticks, {wall:.1f} s wall")
+    assert s.launch is not None
+    assert s.launch.processes == 5 and set(s.launch.exit_codes.values()) == {0}
+    assert s.network.fingerprint_disagreement_ticks == 0
+    assert s.network.fingerprint_mismatches == 0 and s.network.agents_agree
     if os.environ.get("MRPTREE_FULL_EQUALITY") == "1":
         ref = MissionRunner(sar, planners="per-robot").run()
         assert_equal_to_reference(tmp_path, ref, sar)
-    assert s["mission_complete"], "the planner did not complete the mission"
+    assert s.mission_complete, "the planner did not complete the mission"
     ends = [read_agent_log(tmp_path / f"robot{r}")["end"] for r in range(5)]
     assert {e["reason"] for e in ends} == {"complete"}
 
@@ -138,25 +150,30 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
 @pytest.mark.network
 @needs_zenoh
 def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200, max_duration_s=8.0,
-               peer_timeout_s=0.3)
-    assert set(s["exit_codes"].values()) == {0}
-    assert s["collisions"]["inter_robot"] == 0
-    assert s["mission_complete"] or s["cycles"] == 80
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200,
+               options=AgentOptions(max_duration_s=8.0, peer_timeout_s=0.3))
+    assert s.launch is not None
+    net, per_robot = s.network, s.launch.per_robot
+    assert set(s.launch.exit_codes.values()) == {0}
+    assert s.collisions.inter_robot == 0
+    assert s.mission_complete or s.cycles == 80
     # about 20 % of the 5 * 80 state messages are lost; every receiver misses them
-    assert 30 <= s["messages_dropped"] <= 140
-    assert s["messages_dropped"] == sum(p["dropped"] for p in s["per_robot"].values())
-    assert s["publishes_dropped"] >= s["messages_dropped"]  # heartbeats and byes too
-    for p in s["per_robot"].values():
+    assert 30 <= net.messages_dropped <= 140
+    assert net.messages_dropped == sum(p["dropped"] for p in per_robot.values())
+    assert net.publishes_dropped >= net.messages_dropped  # heartbeats and byes too
+    for p in per_robot.values():
         assert {"dropped", "late", "rejected", "missing", "fingerprint_mismatches"} <= set(p)
+    # late state messages are fingerprint-checked (counted with the on-time mismatches)
+    assert net.messages_late == sum(p["late"] for p in per_robot.values())
+    assert net.late_fingerprint_mismatches <= net.fingerprint_mismatches
     # a lost state message is missed by the 4 other robots: predicted, or recovered from the
     # sender's next liveness heartbeat when that came in time
-    missed = sum(p["missing"] for p in s["per_robot"].values())
-    assert missed + s["messages_recovered"] >= 4 * s["messages_dropped"]
-    assert missed > 0 and s["messages_recovered"] > 0
-    lat = s["recorder"]["mean_latency_ms"]
+    missed = sum(p["missing"] for p in per_robot.values())
+    assert missed + net.messages_recovered >= 4 * net.messages_dropped
+    assert missed > 0 and net.messages_recovered > 0
+    lat = s.launch.recorder["mean_latency_ms"]
     assert all(190 <= v < 400 for v in lat.values()), lat
-    assert not s["dead"]
+    assert not s.launch.dead
 
 
 @pytest.mark.slow
@@ -167,25 +184,27 @@ def test_full_mission_with_loss_and_delay_completes_safely(tmp_path: Path) -> No
     it completes (the issue asks: completes or ends in a safe stop), with no inter-robot
     violation on true states, and the lost messages are counted in the summary."""
     s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200)
-    assert set(s["exit_codes"].values()) == {0}
-    assert s["collisions"]["inter_robot"] == 0
-    assert s["messages_dropped"] > 0
-    assert s["messages_dropped"] == sum(p["dropped"] for p in s["per_robot"].values())
+    assert s.launch is not None
+    assert set(s.launch.exit_codes.values()) == {0}
+    assert s.collisions.inter_robot == 0
+    assert s.network.messages_dropped > 0
+    assert s.network.messages_dropped == sum(p["dropped"] for p in s.launch.per_robot.values())
     ends = {read_agent_log(tmp_path / f"robot{r}")["end"]["reason"] for r in range(5)}
-    assert s["mission_complete"] and ends == {"complete"}
+    assert s.mission_complete and ends == {"complete"}
 
 
 @pytest.mark.network
 @needs_zenoh
 def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> None:
     victim = Team(sar).ugv_ids[2]
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path, kill=[(victim, 30.0)], max_duration_s=34.0,
-               peer_timeout_s=0.5, dead_after_s=1.0)
-    (k,) = s["kills"]
+    s = launch("sar_1uav_4ugv", out_dir=tmp_path, kill=[(victim, 30.0)],
+               options=AgentOptions(max_duration_s=34.0, peer_timeout_s=0.5, dead_after_s=1.0))
+    assert s.launch is not None
+    (k,) = s.launch.kills
     assert k["robot"] == victim and k["at_tick"] == 300
-    assert s["exit_codes"][str(victim)] == -signal.SIGKILL
-    assert all(v == 0 for r, v in s["exit_codes"].items() if int(r) != victim)
-    (d,) = s["dead"]
+    assert s.launch.exit_codes[str(victim)] == -signal.SIGKILL
+    assert all(v == 0 for r, v in s.launch.exit_codes.items() if int(r) != victim)
+    (d,) = s.launch.dead
     assert d["robot"] == victim and d["agreed"]
     assert set(d["declared_by"]) == {str(r) for r in range(5) if r != victim}
     assert 300 < d["removed_at_tick"] <= 315
@@ -197,13 +216,13 @@ def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> Non
         assert any(f"peer {victim} declared dead at tick {d['removed_at_tick']}" in e["text"]
                    for e in L["events"])
         assert victim not in L["ticks"][-1]["ids"]
-    assert s["per_robot"][str(victim)]["killed"]
-    assert s["fingerprint_disagreement_ticks"] == 0 and s["agents_agree"]
+    assert s.launch.per_robot[str(victim)]["killed"]
+    assert s.network.fingerprint_disagreement_ticks == 0 and s.network.agents_agree
     log, _ = load_run(tmp_path / "run.npz")
     t_v = Team(sar).team_index(victim)
     assert not log["alive"][d["removed_at_tick"]:, t_v].any()
     assert np.isnan(log["true_ugv"][-1, t_v - Team(sar).nA]).all()
-    assert s["collisions"]["inter_robot"] == 0
+    assert s.collisions.inter_robot == 0
     assert not any(pid_alive(p) for p in agent_pids(tmp_path, 5))
 
 
@@ -213,10 +232,12 @@ def test_realtime_agents_tick_at_10_hz(tmp_path: Path) -> None:
     sc = load_scenario("sar_1uav_4ugv")
     two = sc.model_copy(update={"robots": sc.robots[:2], "name": "rt2"})
     t0 = time.perf_counter()
-    s = launch(two, out_dir=tmp_path, lockstep=False, max_duration_s=3.0)
+    s = launch(two, out_dir=tmp_path,
+               options=launch_options(2, lockstep=False, max_duration_s=3.0))
     wall = time.perf_counter() - t0
-    assert s["mode"] == "realtime" and set(s["exit_codes"].values()) == {0}
-    assert s["cycles"] == 30
+    assert s.launch is not None
+    assert s.launch.mode == "realtime" and set(s.launch.exit_codes.values()) == {0}
+    assert s.cycles == 30
     for r in range(2):
         ticks = read_agent_log(tmp_path / f"robot{r}")["ticks"]
         walls = np.array([t["wall"] for t in ticks])
@@ -247,20 +268,20 @@ def test_agent_that_dies_unexpectedly_stops_everything(tmp_path: Path) -> None:
     th.start()
     try:
         with pytest.raises(LaunchError, match=r"agent robot 1 \(ugv0\) exited with code 130"):
-            launch(two, out_dir=tmp_path, max_duration_s=60.0)
+            launch(two, out_dir=tmp_path, options=AgentOptions(max_duration_s=60.0))
     finally:
         done.set()
         th.join(5)
     assert not any(pid_alive(p) for p in agent_pids(tmp_path, 3))
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert "launch_error" in s
+    assert "exited with code 130" in s["launch"]["error"]
 
 
 @pytest.mark.network
 @needs_zenoh
 def test_ctrl_c_on_the_launcher_stops_every_process(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "mrptree.net.launch", "sar_1uav_4ugv", "--out", str(tmp_path),
-           "--max-duration", "120"]
+    cmd = [sys.executable, "-m", "mrptree.cli", "launch", "sar_1uav_4ugv", "--out",
+           str(tmp_path), "--max-duration", "120"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
@@ -335,4 +356,34 @@ def test_parse_kill_and_ports() -> None:
     assert len(set(ports)) == 4
     with pytest.raises(ValueError, match="ports"):
         launch(sc, out_dir="/nonexistent/never", ports=[1, 2])
-    assert load_scenario_arg("sar_1uav_4ugv") == sc
+    assert load_scenario("sar_1uav_4ugv") == sc
+
+
+def test_agent_options_reach_the_agent_command_unchanged(monkeypatch, tmp_path: Path) -> None:
+    """What the launcher hands its agents (AgentOptions.to_argv) is what the agent runs with."""
+    import mrptree.net.netcli as netcli
+
+    seen = {}
+
+    def fake_run(sc, robot, opts, key, out, **kw) -> None:
+        seen.update(opts=opts, robot=robot, key=key, kw=kw)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(netcli, "_run_agent", fake_run)
+    opts = AgentOptions(mode="realtime", seed=3, alpha=0.5, max_duration_s=2.5,
+                        peer_timeout_s=0.7, behind_factor=2.0, alive_period_s=0.0,
+                        recover_from_heartbeats=False, max_wait_s=9.0, dead_after_s=0.3,
+                        handshake_timeout_s=4.0, handshake_period_s=0.02, start_delay_s=0.5,
+                        realtime_budget="samples", realtime_grace_s=0.01,
+                        realtime_expand_frac=0.4, realtime_chunk=7, realtime_max_samples=40,
+                        exit_with_parent=True, linger_s=0.0)
+    for o in (opts, AgentOptions()):
+        argv = ["agent", "sar_1uav_4ugv", "--robot", "1", "--out", str(tmp_path), "--no-key",
+                "--loss", "0.1", *o.to_argv()]
+        r = CliRunner().invoke(cli(), argv)
+        assert r.exit_code == 0, r.output
+        assert seen["opts"] == o and seen["robot"] == 1 and seen["key"] is None
+        assert seen["kw"]["loss"] == 0.1
+    r = CliRunner().invoke(cli(), ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
+                                   str(tmp_path), "--realtime-chunk", "0"])
+    assert r.exit_code == 2 and "realtime_chunk" in r.output

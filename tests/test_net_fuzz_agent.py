@@ -25,7 +25,9 @@ import pytest
 
 from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
 from mrptree.errors import MessageError
-from mrptree.net.agent_proc import load_scenario_arg, read_agent_log, team_key_expr
+from mrptree.net.agent_proc import team_key_expr
+from mrptree.net.agentlog import read_agent_log
+from mrptree.net.options import AgentOptions
 from mrptree.net.launch import free_ports, launch
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
@@ -188,7 +190,7 @@ def two_robots(path: Path) -> Path:
 
 def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Path) -> None:
     scen = two_robots(tmp_path / "fuzz2.json")
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     team = Team(sc)
     ports = free_ports(2)
     fz = Fuzzer(sc.name, [f"tcp/127.0.0.1:{p}" for p in ports], team.state_sizes)
@@ -196,8 +198,8 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
     th.start()
     out = tmp_path / "run"
     try:
-        s = launch(scen, out_dir=out, key=KEY, ports=ports, max_duration_s=DURATION_S,
-                   peer_timeout_s=20.0)
+        s = launch(scen, out_dir=out, key=KEY, ports=ports,
+                   options=AgentOptions(max_duration_s=DURATION_S, peer_timeout_s=20.0))
     finally:
         fz.stop.set()
         th.join(30)
@@ -229,15 +231,17 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
             "kind", "robot", "stale", "self"} <= set(reasons), reasons
     # replays of the other robot's frames: stale, or duplicate when it is the newest one
     assert reasons["stale"] + reasons["duplicate"] >= 1000
-    assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
-    assert sum(s["messages_rejected"].values()) == sum(reasons.values())
+    net = s.network
+    assert net.fingerprint_disagreement_ticks == 0 and net.fingerprint_mismatches == 0
+    assert net.late_fingerprint_mismatches == 0
+    assert sum(net.messages_rejected.values()) == sum(reasons.values())
     # the same run as without the attack
     ref = MissionRunner(sc, planners="per-robot", max_duration_s=DURATION_S).run()
     log, _ = load_run(out / "run.npz")
     for k, a in ref.log.items():
-        if k != "cycle_ms":
+        if k not in ("cycle_ms", "plan_ms", "expand_ms"):  # wall-clock timings
             assert np.array_equal(a, log[k], equal_nan=a.dtype.kind == "f"), k
     for t, ag in enumerate(ref.agents):
         ticks = read_agent_log(out / f"robot{team.order[t]}")["ticks"]
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
-    assert s["tree_fingerprint"] == ref.summary["tree_fingerprint"]
+    assert s.tree_fingerprint == ref.summary.tree_fingerprint

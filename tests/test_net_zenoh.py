@@ -16,7 +16,8 @@ import pytest
 from mrptree.comm.messages import TeamMessage, decode, encode
 from mrptree.comm.transport import MemoryBus, Transport
 from mrptree.errors import MessageError
-from mrptree.net.zenoh_transport import ZenohTransport, handshake, zenoh_config
+from mrptree.net.session import handshake
+from mrptree.net.zenoh_transport import ZenohTransport, zenoh_config
 
 TEAM = "t1"
 KEY = b"0123456789abcdef0123456789abcdef"

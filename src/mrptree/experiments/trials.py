@@ -136,7 +136,7 @@ def timing_trial(params: dict[str, Any]) -> dict[str, Any]:
         "cycle_ms": [round(float(x), 4) for x in np.asarray(log["cycle_ms"])[keep]],
         "cycles_other_stage": int((~keep).sum()),
         "tree_nodes_mean": float(np.mean(log["tree_nodes"])) if len(log["tree_nodes"]) else 0.0,
-        "safety_actions": int(res.summary.safety_actions),
+        "safety_actions": int(res.summary.safety_actions or 0),
         "world": params.get("world", "sar"),
         "workspace_m": list(sc.workspace.size_m),
         "cpu_count": os.cpu_count(),

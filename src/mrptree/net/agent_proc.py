@@ -635,6 +635,7 @@ class AgentProcess:
         cycle_ms = 1e3 * (time.perf_counter() - c0)
         res = out.result
         me, nA = self.agent.robot, self.agent.team.nA
+        assert me is not None  # a robot's agent, not the shared planner
         own_ref = res.refA[me] if me < nA else res.refG[me - nA]
         rec = self._tick_record(tick, true[self.own_t0], own, own_ref, out, states, cycle_ms)
         self.final_state = own
