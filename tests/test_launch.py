@@ -24,9 +24,9 @@ from typer.testing import CliRunner
 
 from mrptree.net.agentlog import read_agent_log
 from mrptree.net.launch import LaunchError, free_ports, launch, launch_options, parse_kill
-from mrptree.net.options import AgentOptions
 from mrptree.net.netcli import agent as agent_cmd
 from mrptree.net.netcli import launch as launch_cmd
+from mrptree.net.options import AgentOptions
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner

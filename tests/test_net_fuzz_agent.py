@@ -27,8 +27,8 @@ from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
 from mrptree.errors import MessageError
 from mrptree.net.agent_proc import team_key_expr
 from mrptree.net.agentlog import read_agent_log
-from mrptree.net.options import AgentOptions
 from mrptree.net.launch import free_ports, launch
+from mrptree.net.options import AgentOptions
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
