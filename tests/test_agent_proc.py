@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,38 @@ class WrongFingerprintAt:
                             state=m.state, fingerprint=m.fingerprint ^ 0xDEAD,
                             send_time=m.send_time)
             payload = encode(m, self.key)
+        self.inner.publish(payload)
+
+    def receive(self) -> list[bytes]:
+        return self.inner.receive()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class LateWithWrongFingerprint:
+    """Transport wrapper: the state message of tick ``n`` is held back and sent, with a wrong
+    fingerprint, ``hold_s`` later, just before the message of tick ``n + 1`` (so that it reaches
+    the peers after they have run tick ``n`` without it)."""
+
+    def __init__(self, inner, n: int, key: bytes, team_id: str, sizes, hold_s: float) -> None:
+        self.inner, self.n, self.key, self.team_id, self.sizes = inner, n, key, team_id, sizes
+        self.robot_id = inner.robot_id
+        self.hold_s = hold_s
+        self.held: bytes | None = None
+
+    def publish(self, payload: bytes) -> None:
+        m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
+        if m.kind == "state" and m.tick == self.n:
+            bad = TeamMessage(team_id=m.team_id, robot_id=m.robot_id, tick=m.tick, k=m.k,
+                              state=m.state, fingerprint=m.fingerprint ^ 0xBEEF,
+                              send_time=m.send_time)
+            self.held = encode(bad, self.key)
+            return
+        if self.held is not None and m.kind == "state" and m.tick == self.n + 1:
+            time.sleep(self.hold_s)
+            self.inner.publish(self.held)
+            self.held = None
         self.inner.publish(payload)
 
     def receive(self) -> list[bytes]:
@@ -199,6 +232,33 @@ def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
     fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
     assert fps[0][-1] == fps[1][-1] == fps[2][-1]
     assert fps[0][bad_tick + 2:] == fps[1][bad_tick + 2:] == fps[2][bad_tick + 2:]
+
+
+def test_late_message_is_fingerprint_checked_and_recovered(tmp_path: Path) -> None:
+    """A state message that arrives after its tick is checked against the receiver's tree of
+    that tick (not only counted): the wrong fingerprint it carries is found and resynced."""
+    scen = small_team(["uav0", "ugv0", "ugv1"], tmp_path / "three.json")
+    late_tick, timeout = 5, 0.3
+
+    def wrap(rid, tr, sc, team):
+        if rid != 1:
+            return tr
+        # the peers give up on tick 5 after 1.5 timeouts, then wait one more for tick 6
+        return LateWithWrongFingerprint(tr, late_tick, KEY, sc.name[:32], team.state_sizes,
+                                        hold_s=2.0 * timeout)
+
+    run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=timeout,
+                     alive_period_s=0.0)
+    logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in range(3)}
+    for rid in (0, 2):
+        end = logs[rid]["end"]
+        assert end["late"] >= 1, end
+        assert end["late_fp_mismatches"] >= 1 and end["fp_mismatches"] >= 1, end
+        assert end["resyncs"] >= 1
+        t5 = next(r for r in logs[rid]["ticks"] if r["tick"] == late_tick)
+        assert 1 in t5["missing"]
+    fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
+    assert fps[0][-1] == fps[1][-1] == fps[2][-1]
 
 
 def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
