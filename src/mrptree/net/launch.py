@@ -539,66 +539,39 @@ def launch(
 ) -> RunSummary:
     """Run the mission with one process per robot; return the merged summary (module docstring).
 
-    Parameters
-    ----------
-    scenario : Scenario, or a bundled name / path
-    out_dir : path
-        Output directory (created).
-    options : AgentOptions, optional
-        Every agent's options (default: :func:`launch_options`); ``seed`` and ``max_duration_s``
-        also apply to the launch, and the launcher sets ``exit_with_parent``.
-    transport : str
-        Only ``"zenoh"``.
-    loss : float
-        Probability that a robot's publish is lost (every receiver misses it), in [0, 1].
-    delay_ms : float
-        Delay added to every publish, ms.
-    kill : [(robot id, seconds)]
-        SIGKILL a robot's process at that mission time.
-    key : bytes, "auto" or None
-        Team HMAC key; "auto" generates one; None disables authentication.
-    base_port, ports : robot i listens on ``base_port + i`` or ``ports[i]`` (default: free ports)
-    timeout_s : float, optional
-        Overall wall-clock limit (default: generous, from the number of ticks and timeouts).
-    progress : callable(tick, max_ticks), optional
-        Called about every 50 ms with the highest tick the recorder has seen.
+    ``options`` are every agent's (default: :func:`launch_options`); their ``seed`` and
+    ``max_duration_s`` apply to the whole launch, and the launcher sets ``exit_with_parent``.
+    ``loss`` is the probability that a robot's publish is lost (for every receiver), ``delay_ms``
+    the delay added to every publish; ``kill`` SIGKILLs robots at mission times (seconds);
+    ``key`` is the team HMAC key (``"auto"``: a random one, None: unauthenticated); robot i
+    listens on ``ports[i]``, ``base_port + i`` or a free port; ``timeout_s`` is the overall
+    wall-clock limit (default: generous, from the ticks and timeouts); ``progress(tick,
+    max_ticks)`` is called about every 50 ms with the highest tick the recorder has seen.
 
-    Raises
-    ------
-    LaunchError
-        An agent failed (non-zero exit and not killed on purpose), the run timed out, or it was
-        interrupted by SIGTERM; SIGINT raises KeyboardInterrupt. Every process is stopped first.
-    ConfigurationError
-        Bad arguments (nothing was started).
+    Raises :class:`LaunchError` when an agent failed (non-zero exit and not killed on purpose),
+    the run timed out or was interrupted by SIGTERM (SIGINT raises KeyboardInterrupt); every
+    process is stopped first. Raises :class:`~mrptree.errors.ConfigurationError` for bad
+    arguments (nothing is started then).
     """
-    from mrptree.scenario import Scenario as _Scenario
-    from mrptree.scenario import load_scenario
-
     if transport != "zenoh":
         raise ConfigurationError(f"transport must be 'zenoh', got {transport!r}")
     if not 0.0 <= loss <= 1.0:
         raise ConfigurationError(f"loss must be in [0, 1], got {loss}")
     if not delay_ms >= 0.0:
         raise ConfigurationError(f"delay_ms must be >= 0, got {delay_ms}")
-    sc = scenario if isinstance(scenario, _Scenario) else load_scenario(scenario)
-    n = len(sc.robots)
-    opts = options if options is not None else launch_options(n, delay_ms=delay_ms)
-    if opts.seed is not None:
-        sc = sc.model_copy(update={"seed": int(opts.seed)})
+    sc, opts = _scenario_and_options(scenario, options, delay_ms)
     cycle_s = sc.timing.cycle_s
-    max_ticks = round((opts.max_duration_s or sc.timing.max_duration_s) / cycle_s)
-    opts = opts.replace(
-        seed=int(sc.seed), max_duration_s=max_ticks * cycle_s, exit_with_parent=True
-    )
+    assert opts.max_duration_s is not None
+    max_ticks = round(opts.max_duration_s / cycle_s)
     kills: dict[int, tuple[float, int]] = {}
     for rid, sec in kill:
-        if not 0 <= int(rid) < n:
-            raise ConfigurationError(f"kill: robot id {rid} not in 0..{n - 1}")
+        if not 0 <= int(rid) < len(sc.robots):
+            raise ConfigurationError(f"kill: robot id {rid} not in 0..{len(sc.robots) - 1}")
         kills[int(rid)] = (float(sec), round(float(sec) / cycle_s))
     if timeout_s is None:
         timeout_s = _default_timeout(opts, max_ticks, cycle_s, delay_ms / 1e3, len(kills))
     team_key = _resolve_key(key)
-    port_list = _ports(n, ports, base_port)
+    port_list = _ports(len(sc.robots), ports, base_port)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return _Launch(
@@ -614,6 +587,25 @@ def launch(
         progress=progress,
         python=python,
     ).run()
+
+
+def _scenario_and_options(
+    scenario: Scenario | str | Path, options: AgentOptions | None, delay_ms: float
+) -> tuple[Scenario, AgentOptions]:
+    """The scenario the agents run (seed applied) and their options as the launcher sends them."""
+    from mrptree.scenario import Scenario as _Scenario
+    from mrptree.scenario import load_scenario
+
+    sc = scenario if isinstance(scenario, _Scenario) else load_scenario(scenario)
+    opts = options if options is not None else launch_options(len(sc.robots), delay_ms=delay_ms)
+    if opts.seed is not None:
+        sc = sc.model_copy(update={"seed": int(opts.seed)})
+    cycle_s = sc.timing.cycle_s
+    max_ticks = round((opts.max_duration_s or sc.timing.max_duration_s) / cycle_s)
+    opts = opts.replace(
+        seed=int(sc.seed), max_duration_s=max_ticks * cycle_s, exit_with_parent=True
+    )
+    return sc, opts
 
 
 def _default_timeout(

@@ -18,6 +18,7 @@ run``), 2 bad scenario or options, 3 an agent failed or the launch timed out, 13
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -81,79 +82,124 @@ def _team_key(key_file: Path | None, no_key: bool) -> bytes | None:
 F = float | None
 
 
+def _opt(*decls: str, **kw: Any) -> Any:
+    return typer.Option(*decls, **kw)
+
+
+# the options of ``mrptree agent``; an AgentOptions field ``x_s`` is the flag ``--x``
+ScenarioArg = Annotated[str, typer.Argument(help="bundled name, .toml/.yaml/.json path")]
+RobotOpt = Annotated[int, _opt("--robot", help="robot id (scenario index)")]
+OutOpt = Annotated[Path, _opt("--out", help="directory for this robot's log")]
+TransportOpt = Annotated[str, _opt("--transport", help="only 'zenoh'")]
+LockstepOpt = Annotated[
+    bool,
+    _opt(
+        "--lockstep/--realtime",
+        help="lockstep: wait for every peer each tick; realtime: 10 Hz on the wall clock",
+    ),
+]
+ListenOpt = Annotated[
+    list[str] | None,
+    _opt("--listen", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)"),
+]
+ConnectOpt = Annotated[list[str] | None, _opt("--connect", help="peer endpoint to dial")]
+KeyFileOpt = Annotated[
+    Path | None, _opt("--key-file", help="team HMAC key file (default: $MRPTREE_TEAM_KEY)")
+]
+NoKeyOpt = Annotated[bool, _opt("--no-key", help="run unauthenticated (every robot must)")]
+LossOpt = Annotated[float, _opt("--loss", help="injected loss of own publishes, 0..1")]
+DelayOpt = Annotated[float, _opt("--delay", help="injected delay of own publishes, ms")]
+FaultSeedOpt = Annotated[int | None, _opt("--fault-seed", help="seed of the fault injection")]
+SeedOpt = Annotated[int | None, _opt("--seed", help="override the scenario seed")]
+AlphaOpt = Annotated[F, _opt("--alpha", help="correction gain of Eq. 21")]
+MaxDurOpt = Annotated[F, _opt("--max-duration", help="stop after this mission time, s")]
+PeerTimeoutOpt = Annotated[float, _opt("--peer-timeout", help="lockstep wait for a peer, s")]
+BehindOpt = Annotated[
+    float,
+    _opt("--behind-factor", help="lockstep: wait for a peer heard last tick this many timeouts"),
+]
+AliveOpt = Annotated[float, _opt("--alive-period", help="liveness heartbeat period, s (0: off)")]
+RecoverOpt = Annotated[
+    bool,
+    _opt(
+        "--recover-from-heartbeats/--no-recover-from-heartbeats",
+        help="a liveness heartbeat stands in for a lost state message",
+    ),
+]
+MaxWaitOpt = Annotated[F, _opt("--max-wait", help="lockstep cap on waiting for a busy peer, s")]
+DeadOpt = Annotated[float, _opt("--dead-after", help="silence before a peer is removed, s")]
+HsTimeoutOpt = Annotated[float, _opt("--handshake-timeout", help="start-up handshake limit, s")]
+HsPeriodOpt = Annotated[float, _opt("--handshake-period", help="start-up heartbeat period, s")]
+StartDelayOpt = Annotated[float, _opt("--start-delay", help="realtime: start after the team, s")]
+BudgetOpt = Annotated[
+    str, _opt("--realtime-budget", help="realtime expansion budget: 'time' or 'samples'")
+]
+GraceOpt = Annotated[
+    float,
+    _opt(
+        "--realtime-grace", help="realtime: take a tick's messages until this long after its start"
+    ),
+]
+FracOpt = Annotated[
+    float,
+    _opt("--realtime-expand-frac", help="realtime time budget: share of the cycle spent expanding"),
+]
+ChunkOpt = Annotated[int, _opt("--realtime-chunk", help="realtime: samples per chunk")]
+MaxSamplesOpt = Annotated[
+    int | None,
+    _opt(
+        "--realtime-max-samples", help="realtime: most samples per cycle (default 4 x the budget)"
+    ),
+]
+LingerOpt = Annotated[F, _opt("--linger", help="pause before closing the transport, s")]
+ParentOpt = Annotated[
+    bool, _opt("--exit-with-parent", hidden=True, help="stop when the parent process ends")
+]
+VerboseOpt = Annotated[bool, _opt("--verbose", "-v", help="log to stderr")]
+
+
 def agent(
-    scenario: Annotated[str, typer.Argument(help="bundled name, .toml/.yaml path, or .json dump")],
-    robot: Annotated[int, typer.Option("--robot", help="robot id (scenario index)")],
-    out: Annotated[Path, typer.Option("--out", help="directory for this robot's log")],
-    transport: Annotated[str, typer.Option("--transport", help="only 'zenoh'")] = "zenoh",
-    lockstep: Annotated[
-        bool,
-        typer.Option(
-            "--lockstep/--realtime",
-            help="lockstep: wait for every peer each tick; realtime: 10 Hz on the wall clock",
-        ),
-    ] = True,
-    listen: Annotated[
-        list[str] | None,
-        typer.Option("--listen", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)"),
-    ] = None,
-    connect: Annotated[
-        list[str] | None, typer.Option("--connect", help="peer endpoint to dial (repeatable)")
-    ] = None,
-    key_file: Annotated[
-        Path | None,
-        typer.Option("--key-file", help="team HMAC key file (default: $MRPTREE_TEAM_KEY)"),
-    ] = None,
-    no_key: Annotated[
-        bool, typer.Option("--no-key", help="run unauthenticated (every robot must)")
-    ] = False,
-    loss: Annotated[float, typer.Option(help="injected loss of own publishes, 0..1")] = 0.0,
-    delay: Annotated[float, typer.Option(help="injected delay of own publishes, ms")] = 0.0,
-    fault_seed: Annotated[int | None, typer.Option(help="seed of the fault injection")] = None,
-    seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
-    alpha: Annotated[F, typer.Option(help="correction gain of Eq. 21")] = None,
-    max_duration: Annotated[F, typer.Option(help="stop after this mission time, s")] = None,
-    peer_timeout: Annotated[float, typer.Option(help="lockstep wait for a peer, s")] = 2.0,
-    behind_factor: Annotated[
-        float, typer.Option(help="lockstep: wait for a peer heard last tick this many timeouts")
-    ] = 1.5,
-    alive_period: Annotated[float, typer.Option(help="liveness heartbeat period, s")] = 0.1,
-    recover_from_heartbeats: Annotated[
-        bool,
-        typer.Option(
-            "--recover-from-heartbeats/--no-recover-from-heartbeats",
-            help="a liveness heartbeat stands in for a lost state message",
-        ),
-    ] = True,
-    max_wait: Annotated[F, typer.Option(help="lockstep cap on waiting for a busy peer, s")] = None,
-    dead_after: Annotated[float, typer.Option(help="silence before a peer is removed, s")] = 1.0,
-    handshake_timeout: Annotated[float, typer.Option(help="start-up handshake limit, s")] = 60.0,
-    handshake_period: Annotated[float, typer.Option(help="start-up heartbeat period, s")] = 0.05,
-    start_delay: Annotated[float, typer.Option(help="realtime: start after the team, s")] = 1.0,
-    realtime_budget: Annotated[
-        str, typer.Option(help="realtime expansion budget: 'time' or 'samples'")
-    ] = "time",
-    realtime_grace: Annotated[
-        float,
-        typer.Option(help="realtime: take a tick's messages until this long after its start, s"),
-    ] = 0.03,
-    realtime_expand_frac: Annotated[
-        float, typer.Option(help="realtime time budget: share of the cycle spent expanding")
-    ] = 0.6,
-    realtime_chunk: Annotated[int, typer.Option(help="realtime: samples per chunk")] = 5,
-    realtime_max_samples: Annotated[
-        int | None, typer.Option(help="realtime: most samples per cycle (default 4 x the budget)")
-    ] = None,
-    linger: Annotated[F, typer.Option(help="pause before closing the transport, s")] = None,
-    exit_with_parent: Annotated[
-        bool,
-        typer.Option("--exit-with-parent", hidden=True, help="stop when the parent process ends"),
-    ] = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="log to stderr")] = False,
+    scenario: ScenarioArg,
+    robot: RobotOpt,
+    out: OutOpt,
+    transport: TransportOpt = "zenoh",
+    lockstep: LockstepOpt = True,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    key_file: KeyFileOpt = None,
+    no_key: NoKeyOpt = False,
+    loss: LossOpt = 0.0,
+    delay: DelayOpt = 0.0,
+    fault_seed: FaultSeedOpt = None,
+    seed: SeedOpt = None,
+    alpha: AlphaOpt = None,
+    max_duration_s: MaxDurOpt = None,
+    peer_timeout_s: PeerTimeoutOpt = 2.0,
+    behind_factor: BehindOpt = 1.5,
+    alive_period_s: AliveOpt = 0.1,
+    recover_from_heartbeats: RecoverOpt = True,
+    max_wait_s: MaxWaitOpt = None,
+    dead_after_s: DeadOpt = 1.0,
+    handshake_timeout_s: HsTimeoutOpt = 60.0,
+    handshake_period_s: HsPeriodOpt = 0.05,
+    start_delay_s: StartDelayOpt = 1.0,
+    realtime_budget: BudgetOpt = "time",
+    realtime_grace_s: GraceOpt = 0.03,
+    realtime_expand_frac: FracOpt = 0.6,
+    realtime_chunk: ChunkOpt = 5,
+    realtime_max_samples: MaxSamplesOpt = None,
+    linger_s: LingerOpt = None,
+    exit_with_parent: ParentOpt = False,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Run one robot's agent (its body, planner and network) as this process."""
     import logging
 
+    from mrptree.net.options import AgentOptions
+
+    # the AgentOptions fields are the parameters of the same name
+    names = {f.name for f in dataclasses.fields(AgentOptions)}
+    fields = {k: v for k, v in locals().items() if k in names}
     if transport != "zenoh":
         _err(f"--transport must be 'zenoh', got {transport!r}")
         raise typer.Exit(2)
@@ -161,28 +207,7 @@ def agent(
         if not ok:
             _err(f"{name} {v} is out of range")
             raise typer.Exit(2)
-    opts = _options(
-        mode="lockstep" if lockstep else "realtime",
-        seed=seed,
-        alpha=alpha,
-        max_duration_s=max_duration,
-        peer_timeout_s=peer_timeout,
-        behind_factor=behind_factor,
-        alive_period_s=alive_period,
-        recover_from_heartbeats=recover_from_heartbeats,
-        max_wait_s=max_wait,
-        dead_after_s=dead_after,
-        handshake_timeout_s=handshake_timeout,
-        handshake_period_s=handshake_period,
-        start_delay_s=start_delay,
-        realtime_budget=realtime_budget,
-        realtime_grace_s=realtime_grace,
-        realtime_expand_frac=realtime_expand_frac,
-        realtime_chunk=realtime_chunk,
-        realtime_max_samples=realtime_max_samples,
-        exit_with_parent=exit_with_parent,
-        linger_s=linger,
-    )
+    opts = _options(mode="lockstep" if lockstep else "realtime", **fields)
     sc = _load(scenario)
     if not 0 <= robot < len(sc.robots):
         _err(f"--robot {robot}: the scenario has robots 0..{len(sc.robots) - 1}")
@@ -193,18 +218,14 @@ def agent(
         stream=sys.stderr,
     )
     key = _team_key(key_file, no_key)
-    _run_agent(
-        sc,
-        robot,
-        opts,
-        key,
-        out,
-        listen=list(listen or []),
-        connect=list(connect or []),
-        loss=loss,
-        delay_ms=delay,
-        fault_seed=fault_seed,
-    )
+    transport_args = {
+        "listen": list(listen or []),
+        "connect": list(connect or []),
+        "loss": loss,
+        "delay_ms": delay,
+        "fault_seed": fault_seed,
+    }
+    _run_agent(sc, robot, opts, key, out, **transport_args)
 
 
 def _run_agent(
@@ -286,43 +307,67 @@ def one_line(s: RunSummary, out: Path) -> str:
     )
 
 
+LaunchScenarioArg = Annotated[str, typer.Argument(help="bundled name or path")]
+LaunchOutOpt = Annotated[Path, _opt("--out", help="output directory")]
+PubLossOpt = Annotated[float, _opt("--loss", help="probability a publish is lost, 0..1")]
+PubDelayOpt = Annotated[float, _opt("--delay", help="delay added to every publish, ms")]
+KillOpt = Annotated[
+    list[str] | None,
+    _opt(
+        "--kill",
+        help="ROBOT@SECONDS: kill that robot's process at that mission time "
+        "(robot id or name; repeatable)",
+    ),
+]
+NoiseOpt = Annotated[str | None, _opt("--noise", help="noise profile: none, default, paper")]
+LaunchTimeoutOpt = Annotated[
+    F, _opt("--peer-timeout", help="lockstep wait for a peer, s (default 2 + delay)")
+]
+LaunchBudgetOpt = Annotated[
+    str | None,
+    _opt(
+        "--realtime-budget", help="realtime expansion budget: 'time' or 'samples' (default: by CPU)"
+    ),
+]
+WallOpt = Annotated[F, _opt("--timeout", help="overall wall-clock limit, s")]
+BasePortOpt = Annotated[
+    int | None, _opt("--base-port", help="robot i listens on BASE_PORT + i (default: free ports)")
+]
+KeyOpt = Annotated[bool, _opt("--key/--no-key", help="HMAC with a random team key")]
+PlotsOpt = Annotated[bool, _opt("--plots/--no-plots", help="write top_view.png and view_3d.png")]
+
+
 def launch(
-    scenario: Annotated[str, typer.Argument(help="bundled name or path")] = "sar_1uav_4ugv",
-    out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("runs/launch"),
-    transport: Annotated[str, typer.Option("--transport", help="only 'zenoh'")] = "zenoh",
-    loss: Annotated[float, typer.Option(help="probability a publish is lost, 0..1")] = 0.0,
-    delay: Annotated[float, typer.Option(help="delay added to every publish, ms")] = 0.0,
-    kill: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--kill",
-            help="ROBOT@SECONDS: kill that robot's process at that mission time "
-            "(robot id or name; repeatable)",
-        ),
-    ] = None,
-    lockstep: Annotated[bool, typer.Option("--lockstep/--realtime")] = True,
-    seed: Annotated[int | None, typer.Option(help="override the scenario seed")] = None,
-    alpha: Annotated[F, typer.Option(help="correction gain of Eq. 21")] = None,
-    noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
-    max_duration: Annotated[F, typer.Option(help="stop after this mission time, s")] = None,
-    peer_timeout: Annotated[
-        F, typer.Option(help="lockstep wait for a peer, s (default 2 + delay)")
-    ] = None,
-    dead_after: Annotated[float, typer.Option(help="silence before a peer is removed, s")] = 1.0,
-    realtime_budget: Annotated[
-        str | None,
-        typer.Option(help="realtime expansion budget: 'time' or 'samples' (default: by CPU count)"),
-    ] = None,
-    timeout: Annotated[F, typer.Option(help="overall wall-clock limit, s")] = None,
-    base_port: Annotated[
-        int | None, typer.Option(help="robot i listens on BASE_PORT + i (default: free ports)")
-    ] = None,
-    key: Annotated[bool, typer.Option("--key/--no-key", help="HMAC with a random team key")] = True,
-    plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
+    scenario: LaunchScenarioArg = "sar_1uav_4ugv",
+    out: LaunchOutOpt = Path("runs/launch"),
+    transport: TransportOpt = "zenoh",
+    loss: PubLossOpt = 0.0,
+    delay: PubDelayOpt = 0.0,
+    kill: KillOpt = None,
+    lockstep: LockstepOpt = True,
+    seed: SeedOpt = None,
+    alpha: AlphaOpt = None,
+    noise: NoiseOpt = None,
+    max_duration_s: MaxDurOpt = None,
+    peer_timeout_s: LaunchTimeoutOpt = None,
+    dead_after_s: DeadOpt = 1.0,
+    realtime_budget: LaunchBudgetOpt = None,
+    timeout: WallOpt = None,
+    base_port: BasePortOpt = None,
+    key: KeyOpt = True,
+    plots: PlotsOpt = True,
 ) -> None:
     """Run the mission with one OS process per robot over Zenoh; merge their logs."""
     from mrptree.errors import ConfigurationError
 
+    fields = {
+        "seed": seed,
+        "alpha": alpha,
+        "max_duration_s": max_duration_s,
+        "peer_timeout_s": peer_timeout_s,
+        "dead_after_s": dead_after_s,
+        "realtime_budget": realtime_budget,
+    }
     if transport != "zenoh":
         _err(f"--transport must be 'zenoh', got {transport!r}")
         raise typer.Exit(2)
@@ -332,22 +377,11 @@ def launch(
 
     try:
         kills = [parse_kill(k, sc) for k in (kill or [])]
-        opts = launch_options(
-            len(sc.robots),
-            delay_ms=delay,
-            lockstep=lockstep,
-            seed=seed,
-            alpha=alpha,
-            max_duration_s=max_duration,
-            peer_timeout_s=peer_timeout,
-            dead_after_s=dead_after,
-            realtime_budget=realtime_budget,
-        )
+        opts = launch_options(len(sc.robots), delay_ms=delay, lockstep=lockstep, **fields)
         s = _launch(
             sc,
             out_dir=out,
             options=opts,
-            transport=transport,
             loss=loss,
             delay_ms=delay,
             kill=kills,

@@ -75,6 +75,67 @@ def realtime_epoch(
     return max([ready_wall, *peers_ready.values()]) + start_delay_s
 
 
+class _Handshake:
+    """State of one :func:`handshake` call."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        expect: Callable[[bytes], int | None],
+        peers: set[int],
+        period_s: float,
+        timeout_s: float,
+        linger: int,
+    ) -> None:
+        self.transport, self.expect, self.peers = transport, expect, peers
+        self.period_s, self.timeout_s, self.linger = period_s, timeout_s, linger
+        self.wait = getattr(transport, "wait", None)
+        self.heard: set[int] = set()
+        self.t_start = time.monotonic()
+        self.deadline = self.t_start + timeout_s
+        self.remaining: int | None = None
+        """Linger heartbeats still to send; set once every peer is heard."""
+
+    def drain(self) -> None:
+        for payload in self.transport.receive():
+            sender = self.expect(payload)
+            if sender is not None:
+                self.heard.add(sender)
+
+    def _timeout(self) -> TimeoutError:
+        missing = sorted(self.peers - self.heard)
+        err = TimeoutError(
+            f"handshake timed out after {self.timeout_s:g} s; no message from robots {missing}"
+        )
+        err.missing = set(missing)  # type: ignore[attr-defined]
+        return err
+
+    def listen(self) -> bool:
+        """Receive until the next heartbeat is due; True: done (every peer heard, no linger)."""
+        next_beat = time.monotonic() + self.period_s
+        while True:
+            self.drain()
+            if self.remaining is None and self.peers <= self.heard:
+                self.remaining = self.linger
+                _log.debug(
+                    "handshake heard %s after %.3f s",
+                    sorted(self.heard),
+                    time.monotonic() - self.t_start,
+                )
+                if self.remaining <= 0:
+                    return True
+            now = time.monotonic()
+            if self.remaining is None and now >= self.deadline:
+                raise self._timeout()
+            if now >= next_beat:
+                return False
+            pause = max(0.0, min(next_beat, self.deadline) - now)
+            if self.wait is not None:
+                self.wait(pause)
+            else:
+                time.sleep(min(pause, 0.005))
+
+
 def handshake(
     transport: Transport,
     make_heartbeat: Callable[[], bytes],
@@ -104,47 +165,13 @@ def handshake(
         raise ConfigurationError(f"peers contains this transport's own robot id {own}")
     if period_s <= 0:
         raise ConfigurationError("period_s must be > 0")
-    wait = getattr(transport, "wait", None)
-    heard: set[int] = set()
-    t_start = time.monotonic()
-    deadline = t_start + timeout_s
-    remaining_linger: int | None = None  # set once every peer is heard
-
-    def drain() -> None:
-        for payload in transport.receive():
-            sender = expect(payload)
-            if sender is not None:
-                heard.add(sender)
-
+    hs = _Handshake(transport, expect, peers, period_s, timeout_s, linger)
     while True:
         transport.publish(make_heartbeat())
-        if remaining_linger is not None:
-            remaining_linger -= 1
-            if remaining_linger <= 0:
-                drain()
-                return heard
-        next_beat = time.monotonic() + period_s
-        while True:
-            drain()
-            if remaining_linger is None and peers <= heard:
-                remaining_linger = linger
-                _log.debug(
-                    "handshake heard %s after %.3f s", sorted(heard), time.monotonic() - t_start
-                )
-                if remaining_linger <= 0:
-                    return heard
-            now = time.monotonic()
-            if remaining_linger is None and now >= deadline:
-                missing = sorted(peers - heard)
-                err = TimeoutError(
-                    f"handshake timed out after {timeout_s:g} s; no message from robots {missing}"
-                )
-                err.missing = set(missing)  # type: ignore[attr-defined]
-                raise err
-            if now >= next_beat:
-                break
-            pause = max(0.0, min(next_beat, deadline) - now)
-            if wait is not None:
-                wait(pause)
-            else:
-                time.sleep(min(pause, 0.005))
+        if hs.remaining is not None:
+            hs.remaining -= 1
+            if hs.remaining <= 0:
+                hs.drain()
+                return hs.heard
+        if hs.listen():
+            return hs.heard

@@ -232,10 +232,6 @@ class ZenohTransport:
         self.team_id = team_id
         self.robot_id = robot_id
         self.reliable = bool(reliable)
-        # DROP never blocks the loop (a realtime agent); BLOCK never loses a publish to a busy
-        # transmission queue (a lockstep agent)
-        cc = zenoh.CongestionControl
-        congestion = cc.BLOCK if self.reliable else cc.DROP
         self.key_prefix = key_prefix
         self._base = f"{key_prefix}/{team_id}/robot/"
         self.publish_key = None if robot_id is None else f"{self._base}{robot_id}"
@@ -258,19 +254,27 @@ class ZenohTransport:
         self.open_time_s = time.perf_counter() - t0
         _OPEN.add(self)
         try:
-            self._subscriber = self._session.declare_subscriber(
-                self.subscribe_key, _weak_callback(weakref.ref(self))
-            )
-            if self.publish_key is not None:
-                self._publisher = self._session.declare_publisher(
-                    self.publish_key,
-                    congestion_control=congestion,
-                    express=True,  # no batching delay: one small frame per tick
-                )
+            self._declare(zenoh)
         except BaseException:
             self.close()
             raise
         _log.debug("zenoh session for robot %s opened in %.1f ms", robot_id, 1e3 * self.open_time_s)
+
+    def _declare(self, zenoh: Any) -> None:
+        """The subscriber, and the publisher of a robot (not of a recorder)."""
+        self._subscriber = self._session.declare_subscriber(
+            self.subscribe_key, _weak_callback(weakref.ref(self))
+        )
+        if self.publish_key is None:
+            return
+        # DROP never blocks the loop (a realtime agent); BLOCK never loses a publish to a busy
+        # transmission queue (a lockstep agent)
+        cc = zenoh.CongestionControl
+        self._publisher = self._session.declare_publisher(
+            self.publish_key,
+            congestion_control=cc.BLOCK if self.reliable else cc.DROP,
+            express=True,  # no batching delay: one small frame per tick
+        )
 
     def _on_sample(self, sample: Any) -> None:
         # Runs on a Zenoh thread; must never raise.
