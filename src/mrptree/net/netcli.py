@@ -218,14 +218,18 @@ def agent(
         stream=sys.stderr,
     )
     key = _team_key(key_file, no_key)
-    transport_args = {
-        "listen": list(listen or []),
-        "connect": list(connect or []),
-        "loss": loss,
-        "delay_ms": delay,
-        "fault_seed": fault_seed,
-    }
-    _run_agent(sc, robot, opts, key, out, **transport_args)
+    _run_agent(
+        sc,
+        robot,
+        opts,
+        key,
+        out,
+        listen=list(listen or []),
+        connect=list(connect or []),
+        loss=loss,
+        delay_ms=delay,
+        fault_seed=fault_seed,
+    )
 
 
 def _run_agent(
