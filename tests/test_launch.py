@@ -82,7 +82,7 @@ def assert_equal_to_reference(out: Path, ref, sc) -> dict:
         ticks = read_agent_log(out / f"robot{team.order[t]}")["ticks"]
         assert len(ticks) == len(ref.log["t"])
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
-    want = ref.summary.to_dict()
+    want = json.loads(json.dumps(ref.summary.to_dict()))  # as summary.json has it
     for k in SUMMARY_KEYS:
         assert summary[k] == want[k], k
     # the lead robot's tree snapshots (and the weighted best path drawn) are the in-process ones

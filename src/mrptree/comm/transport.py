@@ -32,6 +32,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from mrptree.errors import ConfigurationError, ConfigurationTypeError, TransportError
+
 __all__ = ["FaultyTransport", "MemoryBus", "MemoryTransport", "Transport"]
 
 # Tolerance on the simulated clock, so that ``k * dt`` arithmetic does not shift deliveries by
@@ -46,14 +48,14 @@ def _rng(seed: int) -> np.random.Generator:
 def _check_prob(name: str, p: float) -> float:
     p = float(p)
     if not 0.0 <= p <= 1.0:
-        raise ValueError(f"{name} must be in [0, 1], got {p}")
+        raise ConfigurationError(f"{name} must be in [0, 1], got {p}")
     return p
 
 
 def _check_nonneg(name: str, x: float) -> float:
     x = float(x)
     if not x >= 0.0:  # also rejects NaN
-        raise ValueError(f"{name} must be >= 0, got {x}")
+        raise ConfigurationError(f"{name} must be >= 0, got {x}")
     return x
 
 
@@ -85,7 +87,7 @@ class MemoryTransport:
 
     def publish(self, payload: bytes) -> None:
         if self.closed:
-            raise RuntimeError(f"MemoryTransport {self.robot_id} is closed")
+            raise TransportError(f"MemoryTransport {self.robot_id} is closed")
         self._bus._publish(self.robot_id, bytes(payload))
 
     def receive(self) -> list[bytes]:
@@ -158,7 +160,9 @@ class MemoryBus:
         robot_id = int(robot_id)
         with self._lock:
             if robot_id in self._endpoints:
-                raise ValueError(f"robot {robot_id} already has an open endpoint on this bus")
+                raise ConfigurationError(
+                    f"robot {robot_id} already has an open endpoint on this bus"
+                )
             ep = MemoryTransport(self, robot_id)
             self._endpoints[robot_id] = ep
             return ep
@@ -168,7 +172,7 @@ class MemoryBus:
         now_s = float(now_s)
         with self._lock:
             if not now_s >= self.now:
-                raise ValueError(f"clock must not go backwards: {now_s} < {self.now}")
+                raise ConfigurationError(f"clock must not go backwards: {now_s} < {self.now}")
             self.now = now_s
             due: list[tuple[float, int, int, bytes]] = []
             while self._pending and self._pending[0][0] <= now_s + _CLOCK_EPS:
@@ -266,7 +270,7 @@ class FaultyTransport:
         payload = bytes(payload)
         with self._cond:
             if self._closed:
-                raise RuntimeError("FaultyTransport is closed")
+                raise TransportError("FaultyTransport is closed")
             self.stats["sent"] += 1
             if self.loss > 0.0 and self._rng.random() < self.loss:
                 self.stats["dropped"] += 1
@@ -313,7 +317,7 @@ class FaultyTransport:
         """Delegate to the inner transport's ``wait`` (e.g. :class:`ZenohTransport`)."""
         inner_wait = getattr(self.inner, "wait", None)
         if inner_wait is None:
-            raise TypeError(f"{type(self.inner).__name__} has no wait()")
+            raise ConfigurationTypeError(f"{type(self.inner).__name__} has no wait()")
         return bool(inner_wait(timeout_s))
 
     def close(self) -> None:
