@@ -402,6 +402,9 @@ class AgentProcess:
         self.last_rec: dict[str, Any] | None = None
         self.epoch_mono = 0.0
         self.rt_max_samples = 0
+        self.substeps = int(sc.timing.substeps)
+        self.final_state = np.zeros(self.team0.nx(self.own_t0))
+        """The own state the ``bye`` carries (the last measured one)."""
 
     # -- typed access to what _setup creates ---------------------------------------------------
     @property
@@ -850,7 +853,7 @@ class AgentProcess:
             "finished_peers": {str(k): v for k, v in p.finished.items()},
             "events": self.events,
         }
-        if self._agent is not None:
+        if self._agent is not None and self._core is not None:
             rec.update(self._counters())
             rec.update(self._agent_end())
         return rec
