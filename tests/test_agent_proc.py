@@ -71,9 +71,15 @@ class WrongFingerprintAt:
     def publish(self, payload: bytes) -> None:
         m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
         if m.kind == "state" and m.tick == self.n:
-            m = TeamMessage(team_id=m.team_id, robot_id=m.robot_id, tick=m.tick, k=m.k,
-                            state=m.state, fingerprint=m.fingerprint ^ 0xDEAD,
-                            send_time=m.send_time)
+            m = TeamMessage(
+                team_id=m.team_id,
+                robot_id=m.robot_id,
+                tick=m.tick,
+                k=m.k,
+                state=m.state,
+                fingerprint=m.fingerprint ^ 0xDEAD,
+                send_time=m.send_time,
+            )
             payload = encode(m, self.key)
         self.inner.publish(payload)
 
@@ -98,9 +104,15 @@ class LateWithWrongFingerprint:
     def publish(self, payload: bytes) -> None:
         m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
         if m.kind == "state" and m.tick == self.n:
-            bad = TeamMessage(team_id=m.team_id, robot_id=m.robot_id, tick=m.tick, k=m.k,
-                              state=m.state, fingerprint=m.fingerprint ^ 0xBEEF,
-                              send_time=m.send_time)
+            bad = TeamMessage(
+                team_id=m.team_id,
+                robot_id=m.robot_id,
+                tick=m.tick,
+                k=m.k,
+                state=m.state,
+                fingerprint=m.fingerprint ^ 0xBEEF,
+                send_time=m.send_time,
+            )
             self.held = encode(bad, self.key)
             return
         if self.held is not None and m.kind == "state" and m.tick == self.n + 1:
@@ -129,8 +141,9 @@ def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, obj
             tr = bus.endpoint(rid)
             if wrap is not None:
                 tr = wrap(rid, tr, sc, team)
-            outcomes[rid] = run_agent(sc, rid, transport=tr, out_dir=out / f"robot{rid}",
-                                      key=KEY, options=opts)
+            outcomes[rid] = run_agent(
+                sc, rid, transport=tr, out_dir=out / f"robot{rid}", key=KEY, options=opts
+            )
         except BaseException as e:  # pragma: no cover - reported below
             errors.append(e)
 
@@ -159,9 +172,18 @@ def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
     for t, ag in enumerate(ref.agents):
         ticks = read_agent_log(tmp_path / f"robot{team.order[t]}")["ticks"]
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
-    for k in ("collisions", "min_separation_m", "mean_prediction_error_m",
-              "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
-              "safety_actions", "mission_complete"):
+    for k in (
+        "collisions",
+        "min_separation_m",
+        "mean_prediction_error_m",
+        "mean_tracking_error_m",
+        "stages",
+        "tree_fingerprint",
+        "k_final",
+        "cycles",
+        "safety_actions",
+        "mission_complete",
+    ):
         assert getattr(summary, k) == getattr(ref.summary, k), k
     assert summary.comparable()["network"]["fingerprint_mismatches"] == 0
     assert summary.network.fingerprint_disagreement_ticks == 0
@@ -188,16 +210,19 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
             return tr
         return DeadAfter(tr, last, KEY, sc.name[:32], team.state_sizes)
 
-    outc = run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=2.5, peer_timeout_s=0.15,
-                            dead_after_s=0.5)
+    outc = run_team_threads(
+        scen, tmp_path, wrap=wrap, max_duration_s=2.5, peer_timeout_s=0.15, dead_after_s=0.5
+    )
     D = 5
     for rid in (0, 1):
         o = outc[rid]
         assert o.dead == {silent_robot: last + D + 1}, o
         L = read_agent_log(tmp_path / f"robot{rid}")
         texts = [e["text"] for e in L["events"]]
-        assert f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick " \
-               f"{last})" in texts
+        assert (
+            f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick "
+            f"{last})" in texts
+        )
         after = [r for r in L["ticks"] if r["tick"] > last + D]
         assert after and all(silent_robot not in r["ids"] for r in after)
         between = [r for r in L["ticks"] if last < r["tick"] <= last + D]
@@ -231,7 +256,7 @@ def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
         assert logs[rid]["end"]["resyncs"] >= 1
     fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
     assert fps[0][-1] == fps[1][-1] == fps[2][-1]
-    assert fps[0][bad_tick + 2:] == fps[1][bad_tick + 2:] == fps[2][bad_tick + 2:]
+    assert fps[0][bad_tick + 2 :] == fps[1][bad_tick + 2 :] == fps[2][bad_tick + 2 :]
 
 
 def test_late_message_is_fingerprint_checked_and_recovered(tmp_path: Path) -> None:
@@ -244,11 +269,13 @@ def test_late_message_is_fingerprint_checked_and_recovered(tmp_path: Path) -> No
         if rid != 1:
             return tr
         # the peers give up on tick 5 after 1.5 timeouts, then wait one more for tick 6
-        return LateWithWrongFingerprint(tr, late_tick, KEY, sc.name[:32], team.state_sizes,
-                                        hold_s=2.0 * timeout)
+        return LateWithWrongFingerprint(
+            tr, late_tick, KEY, sc.name[:32], team.state_sizes, hold_s=2.0 * timeout
+        )
 
-    run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=timeout,
-                     alive_period_s=0.0)
+    run_team_threads(
+        scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=timeout, alive_period_s=0.0
+    )
     logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in range(3)}
     for rid in (0, 2):
         end = logs[rid]["end"]
@@ -284,8 +311,13 @@ def test_argument_checks_and_helpers(tmp_path: Path) -> None:
     bus = MemoryBus()
     with pytest.raises(ConfigurationError, match="mode"):
         AgentOptions(mode="both")  # type: ignore[arg-type]
-    for bad_opt in ({"peer_timeout_s": 0}, {"dead_after_s": -1.0}, {"realtime_budget": "x"},
-                    {"realtime_chunk": 0}, {"realtime_expand_frac": 1.5}):
+    for bad_opt in (
+        {"peer_timeout_s": 0},
+        {"dead_after_s": -1.0},
+        {"realtime_budget": "x"},
+        {"realtime_chunk": 0},
+        {"realtime_expand_frac": 1.5},
+    ):
         with pytest.raises(ValueError):  # ConfigurationError is a ValueError
             AgentOptions(**bad_opt)
     with pytest.raises(ConfigurationError, match="robot_id"):
@@ -308,8 +340,13 @@ def test_argument_checks_and_helpers(tmp_path: Path) -> None:
 def test_handshake_timeout_ends_with_its_exit_code(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
     bus = MemoryBus()
-    o = run_agent(load_scenario(scen), 0, transport=bus.endpoint(0), out_dir=tmp_path,
-                  options=AgentOptions(handshake_timeout_s=0.3, linger_s=0.0))
+    o = run_agent(
+        load_scenario(scen),
+        0,
+        transport=bus.endpoint(0),
+        out_dir=tmp_path,
+        options=AgentOptions(handshake_timeout_s=0.3, linger_s=0.0),
+    )
     assert o.reason == "handshake_timeout" and o.exit_code == 3
     L = read_agent_log(tmp_path)
     assert L["end"]["reason"] == "handshake_timeout"

@@ -37,10 +37,23 @@ needs_zenoh = pytest.mark.skipif(
 )
 
 EQ_DURATION_S = 30.0
-SUMMARY_KEYS = ("collisions", "min_separation_m", "min_separation_uav_m", "min_separation_ugv_m",
-                "mean_prediction_error_m", "mean_prediction_error_true_m",
-                "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
-                "safety_actions", "mission_complete", "completion_time_s", "tree_nodes")
+SUMMARY_KEYS = (
+    "collisions",
+    "min_separation_m",
+    "min_separation_uav_m",
+    "min_separation_ugv_m",
+    "mean_prediction_error_m",
+    "mean_prediction_error_true_m",
+    "mean_tracking_error_m",
+    "stages",
+    "tree_fingerprint",
+    "k_final",
+    "cycles",
+    "safety_actions",
+    "mission_complete",
+    "completion_time_s",
+    "tree_nodes",
+)
 
 
 def pid_alive(pid: int) -> bool:
@@ -102,8 +115,9 @@ def sar():
 @needs_zenoh
 def test_lockstep_launch_equals_in_process_run(tmp_path: Path, sar) -> None:
     t0 = time.perf_counter()
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path,
-               options=launch_options(5, max_duration_s=EQ_DURATION_S))
+    s = launch(
+        "sar_1uav_4ugv", out_dir=tmp_path, options=launch_options(5, max_duration_s=EQ_DURATION_S)
+    )
     wall = time.perf_counter() - t0
     assert s.launch is not None and s.launch.processes == 5
     assert set(s.launch.exit_codes.values()) == {0}
@@ -133,8 +147,10 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
     t0 = time.perf_counter()
     s = launch("sar_1uav_4ugv", out_dir=tmp_path)
     wall = time.perf_counter() - t0
-    print(f"\nfull launch of sar_1uav_4ugv: complete {s.mission_complete} at "
-          f"{s.completion_time_s} s mission time, {s.cycles} ticks, {wall:.1f} s wall")
+    print(
+        f"\nfull launch of sar_1uav_4ugv: complete {s.mission_complete} at "
+        f"{s.completion_time_s} s mission time, {s.cycles} ticks, {wall:.1f} s wall"
+    )
     assert s.launch is not None
     assert s.launch.processes == 5 and set(s.launch.exit_codes.values()) == {0}
     assert s.network.fingerprint_disagreement_ticks == 0
@@ -150,8 +166,13 @@ def test_full_mission_completes_with_five_processes(tmp_path: Path, sar) -> None
 @pytest.mark.network
 @needs_zenoh
 def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path, loss=0.2, delay_ms=200,
-               options=AgentOptions(max_duration_s=8.0, peer_timeout_s=0.3))
+    s = launch(
+        "sar_1uav_4ugv",
+        out_dir=tmp_path,
+        loss=0.2,
+        delay_ms=200,
+        options=AgentOptions(max_duration_s=8.0, peer_timeout_s=0.3),
+    )
     assert s.launch is not None
     net, per_robot = s.network, s.launch.per_robot
     assert set(s.launch.exit_codes.values()) == {0}
@@ -197,8 +218,12 @@ def test_full_mission_with_loss_and_delay_completes_safely(tmp_path: Path) -> No
 @needs_zenoh
 def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> None:
     victim = Team(sar).ugv_ids[2]
-    s = launch("sar_1uav_4ugv", out_dir=tmp_path, kill=[(victim, 30.0)],
-               options=AgentOptions(max_duration_s=34.0, peer_timeout_s=0.5, dead_after_s=1.0))
+    s = launch(
+        "sar_1uav_4ugv",
+        out_dir=tmp_path,
+        kill=[(victim, 30.0)],
+        options=AgentOptions(max_duration_s=34.0, peer_timeout_s=0.5, dead_after_s=1.0),
+    )
     assert s.launch is not None
     (k,) = s.launch.kills
     assert k["robot"] == victim and k["at_tick"] == 300
@@ -213,14 +238,16 @@ def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> Non
             continue
         L = read_agent_log(tmp_path / f"robot{r}")
         assert L["end"]["reason"] == "max_duration" and L["ticks"][-1]["tick"] == 339
-        assert any(f"peer {victim} declared dead at tick {d['removed_at_tick']}" in e["text"]
-                   for e in L["events"])
+        assert any(
+            f"peer {victim} declared dead at tick {d['removed_at_tick']}" in e["text"]
+            for e in L["events"]
+        )
         assert victim not in L["ticks"][-1]["ids"]
     assert s.launch.per_robot[str(victim)]["killed"]
     assert s.network.fingerprint_disagreement_ticks == 0 and s.network.agents_agree
     log, _ = load_run(tmp_path / "run.npz")
     t_v = Team(sar).team_index(victim)
-    assert not log["alive"][d["removed_at_tick"]:, t_v].any()
+    assert not log["alive"][d["removed_at_tick"] :, t_v].any()
     assert np.isnan(log["true_ugv"][-1, t_v - Team(sar).nA]).all()
     assert s.collisions.inter_robot == 0
     assert not any(pid_alive(p) for p in agent_pids(tmp_path, 5))
@@ -232,8 +259,7 @@ def test_realtime_agents_tick_at_10_hz(tmp_path: Path) -> None:
     sc = load_scenario("sar_1uav_4ugv")
     two = sc.model_copy(update={"robots": sc.robots[:2], "name": "rt2"})
     t0 = time.perf_counter()
-    s = launch(two, out_dir=tmp_path,
-               options=launch_options(2, lockstep=False, max_duration_s=3.0))
+    s = launch(two, out_dir=tmp_path, options=launch_options(2, lockstep=False, max_duration_s=3.0))
     wall = time.perf_counter() - t0
     assert s.launch is not None
     assert s.launch.mode == "realtime" and set(s.launch.exit_codes.values()) == {0}
@@ -280,8 +306,17 @@ def test_agent_that_dies_unexpectedly_stops_everything(tmp_path: Path) -> None:
 @pytest.mark.network
 @needs_zenoh
 def test_ctrl_c_on_the_launcher_stops_every_process(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "mrptree.cli", "launch", "sar_1uav_4ugv", "--out",
-           str(tmp_path), "--max-duration", "120"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mrptree.cli",
+        "launch",
+        "sar_1uav_4ugv",
+        "--out",
+        str(tmp_path),
+        "--max-duration",
+        "120",
+    ]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
@@ -326,22 +361,26 @@ def test_cli_bad_scenario_exits_2_with_message(tmp_path: Path) -> None:
 
 def test_cli_bad_options_exit_2(tmp_path: Path) -> None:
     app = cli()
-    r = CliRunner().invoke(app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path),
-                                 "--kill", "ugv9@30"])
+    r = CliRunner().invoke(
+        app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path), "--kill", "ugv9@30"]
+    )
     assert r.exit_code == 2 and "ugv9" in r.output
-    r = CliRunner().invoke(app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path),
-                                 "--transport", "dds"])
+    r = CliRunner().invoke(
+        app, ["launch", "sar_1uav_4ugv", "--out", str(tmp_path), "--transport", "dds"]
+    )
     assert r.exit_code == 2 and "zenoh" in r.output
-    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "9", "--out",
-                                 str(tmp_path)])
+    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "9", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "--robot 9" in r.output
-    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
-                                 str(tmp_path), "--loss", "1.5"])
+    r = CliRunner().invoke(
+        app, ["agent", "sar_1uav_4ugv", "--robot", "0", "--out", str(tmp_path), "--loss", "1.5"]
+    )
     assert r.exit_code == 2 and "--loss" in r.output
     kf = tmp_path / "short.key"
     kf.write_text("short")
-    r = CliRunner().invoke(app, ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
-                                 str(tmp_path), "--key-file", str(kf)])
+    r = CliRunner().invoke(
+        app,
+        ["agent", "sar_1uav_4ugv", "--robot", "0", "--out", str(tmp_path), "--key-file", str(kf)],
+    )
     assert r.exit_code == 2 and "key" in r.output
 
 
@@ -370,20 +409,47 @@ def test_agent_options_reach_the_agent_command_unchanged(monkeypatch, tmp_path: 
         raise typer.Exit(0)
 
     monkeypatch.setattr(netcli, "_run_agent", fake_run)
-    opts = AgentOptions(mode="realtime", seed=3, alpha=0.5, max_duration_s=2.5,
-                        peer_timeout_s=0.7, behind_factor=2.0, alive_period_s=0.0,
-                        recover_from_heartbeats=False, max_wait_s=9.0, dead_after_s=0.3,
-                        handshake_timeout_s=4.0, handshake_period_s=0.02, start_delay_s=0.5,
-                        realtime_budget="samples", realtime_grace_s=0.01,
-                        realtime_expand_frac=0.4, realtime_chunk=7, realtime_max_samples=40,
-                        exit_with_parent=True, linger_s=0.0)
+    opts = AgentOptions(
+        mode="realtime",
+        seed=3,
+        alpha=0.5,
+        max_duration_s=2.5,
+        peer_timeout_s=0.7,
+        behind_factor=2.0,
+        alive_period_s=0.0,
+        recover_from_heartbeats=False,
+        max_wait_s=9.0,
+        dead_after_s=0.3,
+        handshake_timeout_s=4.0,
+        handshake_period_s=0.02,
+        start_delay_s=0.5,
+        realtime_budget="samples",
+        realtime_grace_s=0.01,
+        realtime_expand_frac=0.4,
+        realtime_chunk=7,
+        realtime_max_samples=40,
+        exit_with_parent=True,
+        linger_s=0.0,
+    )
     for o in (opts, AgentOptions()):
-        argv = ["agent", "sar_1uav_4ugv", "--robot", "1", "--out", str(tmp_path), "--no-key",
-                "--loss", "0.1", *o.to_argv()]
+        argv = [
+            "agent",
+            "sar_1uav_4ugv",
+            "--robot",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--no-key",
+            "--loss",
+            "0.1",
+            *o.to_argv(),
+        ]
         r = CliRunner().invoke(cli(), argv)
         assert r.exit_code == 0, r.output
         assert seen["opts"] == o and seen["robot"] == 1 and seen["key"] is None
         assert seen["kw"]["loss"] == 0.1
-    r = CliRunner().invoke(cli(), ["agent", "sar_1uav_4ugv", "--robot", "0", "--out",
-                                   str(tmp_path), "--realtime-chunk", "0"])
+    r = CliRunner().invoke(
+        cli(),
+        ["agent", "sar_1uav_4ugv", "--robot", "0", "--out", str(tmp_path), "--realtime-chunk", "0"],
+    )
     assert r.exit_code == 2 and "realtime_chunk" in r.output

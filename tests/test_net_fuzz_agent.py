@@ -36,8 +36,9 @@ from mrptree.team import Team
 
 pytestmark = [
     pytest.mark.network,
-    pytest.mark.skipif(importlib.util.find_spec("zenoh") is None,
-                       reason="eclipse-zenoh not installed"),
+    pytest.mark.skipif(
+        importlib.util.find_spec("zenoh") is None, reason="eclipse-zenoh not installed"
+    ),
 ]
 
 KEY = bytes(range(32))
@@ -63,8 +64,12 @@ class Fuzzer:
         self.sizes = sizes
         self.session = zenoh.open(zenoh_config(connect=endpoints))
         base = f"mrptree/{team_key_expr(team)}/robot/"
-        self.pubs = {k: self.session.declare_publisher(
-            base + k, congestion_control=zenoh.CongestionControl.BLOCK) for k in KEYS}
+        self.pubs = {
+            k: self.session.declare_publisher(
+                base + k, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for k in KEYS
+        }
         self.lock = threading.Lock()
         self.honest: list[bytes] = []
         self.honest_tick = {0: -1, 1: -1}
@@ -92,8 +97,15 @@ class Fuzzer:
         rid = int(rng.integers(0, 2))
         tick = int(rng.integers(0, 10_000))
         state = rng.normal(size=self.sizes[rid])
-        msg = TeamMessage(team_id=team, robot_id=rid, tick=tick, k=tick * 20, state=state,
-                          fingerprint=int(rng.integers(0, 2**63)), send_time=time.time())
+        msg = TeamMessage(
+            team_id=team,
+            robot_id=rid,
+            tick=tick,
+            k=tick * 20,
+            state=state,
+            fingerprint=int(rng.integers(0, 2**63)),
+            send_time=time.time(),
+        )
         h = honest[int(rng.integers(0, len(honest)))]
         if c == 0:
             return "random", rng.bytes(int(rng.integers(0, 300)))
@@ -111,20 +123,30 @@ class Fuzzer:
         if c == 5:
             return "wrong-key", encode(msg, b"not the team key, 32 bytes long!")
         if c == 6:
-            other = TeamMessage(team_id="other-team", robot_id=rid, tick=tick, k=1, state=state,
-                                fingerprint=1, send_time=1.0)
+            other = TeamMessage(
+                team_id="other-team",
+                robot_id=rid,
+                tick=tick,
+                k=1,
+                state=state,
+                fingerprint=1,
+                send_time=1.0,
+            )
             return "other-team", encode(other, KEY)
         if c == 7:
-            return "version", signed([PROTOCOL_VERSION + 1, team, rid, tick, 1, "state", 1, 1.0,
-                                      state.tobytes()])
+            return "version", signed(
+                [PROTOCOL_VERSION + 1, team, rid, tick, 1, "state", 1, 1.0, state.tobytes()]
+            )
         if c == 8:
             bad = state.copy()
             bad[int(rng.integers(0, bad.size))] = np.nan
-            return "nan", signed([PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0,
-                                  bad.astype("<f8").tobytes()])
+            return "nan", signed(
+                [PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0, bad.astype("<f8").tobytes()]
+            )
         if c == 9:
-            return "size", signed([PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0,
-                                   np.zeros(7).tobytes()])
+            return "size", signed(
+                [PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0, np.zeros(7).tobytes()]
+            )
         if c == 10:
             bad_fields = [
                 [PROTOCOL_VERSION, team, rid, -5, 1, "state", 1, 1.0, state.tobytes()],
@@ -198,8 +220,13 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
     th.start()
     out = tmp_path / "run"
     try:
-        s = launch(scen, out_dir=out, key=KEY, ports=ports,
-                   options=AgentOptions(max_duration_s=DURATION_S, peer_timeout_s=20.0))
+        s = launch(
+            scen,
+            out_dir=out,
+            key=KEY,
+            ports=ports,
+            options=AgentOptions(max_duration_s=DURATION_S, peer_timeout_s=20.0),
+        )
     finally:
         fz.stop.set()
         th.join(30)
@@ -227,8 +254,20 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
         for r in L["ticks"]:
             assert r["received"] == [1 - rid] and r["missing"] == [], r["tick"]
         assert end["late"] == 0
-    assert {"oversized", "malformed", "mac", "team", "version", "nonfinite", "size", "range",
-            "kind", "robot", "stale", "self"} <= set(reasons), reasons
+    assert {
+        "oversized",
+        "malformed",
+        "mac",
+        "team",
+        "version",
+        "nonfinite",
+        "size",
+        "range",
+        "kind",
+        "robot",
+        "stale",
+        "self",
+    } <= set(reasons), reasons
     # replays of the other robot's frames: stale, or duplicate when it is the newest one
     assert reasons["stale"] + reasons["duplicate"] >= 1000
     net = s.network
