@@ -9,23 +9,19 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mrptree.net.agent_proc import (
-    LOG_NAME,
-    _LogWriter,
-    load_scenario_arg,
-    read_agent_log,
-    read_snapshots,
-    run_agent,
-    team_key_expr,
-)
-from mrptree.net.launch import merge_logs
 from mrptree.comm.messages import TeamMessage, decode, encode
 from mrptree.comm.transport import MemoryBus
+from mrptree.errors import ConfigurationError
+from mrptree.net.agent_proc import AgentProcess, run_agent, team_key_expr
+from mrptree.net.agentlog import LOG_NAME, LogWriter, read_agent_log, read_snapshots
+from mrptree.net.launch import merge_logs
+from mrptree.net.options import AgentOptions
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team
@@ -75,9 +71,15 @@ class WrongFingerprintAt:
     def publish(self, payload: bytes) -> None:
         m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
         if m.kind == "state" and m.tick == self.n:
-            m = TeamMessage(team_id=m.team_id, robot_id=m.robot_id, tick=m.tick, k=m.k,
-                            state=m.state, fingerprint=m.fingerprint ^ 0xDEAD,
-                            send_time=m.send_time)
+            m = TeamMessage(
+                team_id=m.team_id,
+                robot_id=m.robot_id,
+                tick=m.tick,
+                k=m.k,
+                state=m.state,
+                fingerprint=m.fingerprint ^ 0xDEAD,
+                send_time=m.send_time,
+            )
             payload = encode(m, self.key)
         self.inner.publish(payload)
 
@@ -88,8 +90,47 @@ class WrongFingerprintAt:
         self.inner.close()
 
 
+class LateWithWrongFingerprint:
+    """Transport wrapper: the state message of tick ``n`` is held back and sent, with a wrong
+    fingerprint, ``hold_s`` later, just before the message of tick ``n + 1`` (so that it reaches
+    the peers after they have run tick ``n`` without it)."""
+
+    def __init__(self, inner, n: int, key: bytes, team_id: str, sizes, hold_s: float) -> None:
+        self.inner, self.n, self.key, self.team_id, self.sizes = inner, n, key, team_id, sizes
+        self.robot_id = inner.robot_id
+        self.hold_s = hold_s
+        self.held: bytes | None = None
+
+    def publish(self, payload: bytes) -> None:
+        m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
+        if m.kind == "state" and m.tick == self.n:
+            bad = TeamMessage(
+                team_id=m.team_id,
+                robot_id=m.robot_id,
+                tick=m.tick,
+                k=m.k,
+                state=m.state,
+                fingerprint=m.fingerprint ^ 0xBEEF,
+                send_time=m.send_time,
+            )
+            self.held = encode(bad, self.key)
+            return
+        if self.held is not None and m.kind == "state" and m.tick == self.n + 1:
+            time.sleep(self.hold_s)
+            self.inner.publish(self.held)
+            self.held = None
+        self.inner.publish(payload)
+
+    def receive(self) -> list[bytes]:
+        return self.inner.receive()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, object]:
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
+    opts = AgentOptions(linger_s=0.0, **kw)
     team = Team(sc)
     bus = MemoryBus()
     outcomes: dict[int, object] = {}
@@ -100,8 +141,9 @@ def run_team_threads(scen: Path, out: Path, *, wrap=None, **kw) -> dict[int, obj
             tr = bus.endpoint(rid)
             if wrap is not None:
                 tr = wrap(rid, tr, sc, team)
-            outcomes[rid] = run_agent(sc, rid, transport=tr, out_dir=out / f"robot{rid}",
-                                      key=KEY, linger_s=0.0, **kw)
+            outcomes[rid] = run_agent(
+                sc, rid, transport=tr, out_dir=out / f"robot{rid}", key=KEY, options=opts
+            )
         except BaseException as e:  # pragma: no cover - reported below
             errors.append(e)
 
@@ -119,24 +161,44 @@ def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
     outc = run_team_threads(scen, tmp_path, max_duration_s=4.0, peer_timeout_s=30.0)
     assert all(o.reason == "max_duration" and o.exit_code == 0 for o in outc.values())
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     ref = MissionRunner(sc, planners="per-robot", max_duration_s=4.0).run()
     summary, log, snaps = merge_logs(tmp_path, sc)
     for k, a in ref.log.items():
-        if k == "cycle_ms":
+        if k in ("cycle_ms", "plan_ms", "expand_ms"):  # wall-clock timings
             continue
         assert np.array_equal(a, log[k], equal_nan=a.dtype.kind == "f"), k
     team = Team(sc)
     for t, ag in enumerate(ref.agents):
         ticks = read_agent_log(tmp_path / f"robot{team.order[t]}")["ticks"]
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
-    for k in ("collisions", "min_separation_m", "mean_prediction_error_m",
-              "mean_tracking_error_m", "stages", "tree_fingerprint", "k_final", "cycles",
-              "safety_actions", "mission_complete"):
-        assert summary[k] == ref.summary[k], k
-    assert summary["fingerprint_disagreement_ticks"] == 0
-    assert snaps and snaps[0]["label"] == "initial configuration"
-    assert snaps[-1]["label"] == "end of run"
+    for k in (
+        "collisions",
+        "min_separation_m",
+        "mean_prediction_error_m",
+        "mean_tracking_error_m",
+        "stages",
+        "tree_fingerprint",
+        "k_final",
+        "cycles",
+        "safety_actions",
+        "mission_complete",
+    ):
+        assert getattr(summary, k) == getattr(ref.summary, k), k
+    assert summary.comparable()["network"]["fingerprint_mismatches"] == 0
+    assert summary.network.fingerprint_disagreement_ticks == 0
+    assert summary.network.agents_agree and summary.launch is not None
+    assert summary.launch.dead == []
+    # the lead robot's snapshots are the in-process run's, path (the weighted best path the
+    # team follows) and tree alike
+    assert [s["label"] for s in snaps] == [s["label"] for s in ref.snapshots]
+    assert snaps[0]["label"] == "initial configuration" and snaps[-1]["label"] == "end of run"
+    for a, b in zip(snaps, ref.snapshots, strict=True):
+        assert a["tick"] == b["tick"] and a["stage"] == b["stage"], a["label"]
+        assert np.array_equal(a["path"], b["path"]), a["label"]
+        assert np.array_equal(a["centres"], b["centres"]), a["label"]
+        assert np.array_equal(a["parents"], b["parents"]), a["label"]
+    assert any(len(s["path"]) > 1 for s in snaps)
 
 
 def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Path) -> None:
@@ -148,16 +210,19 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
             return tr
         return DeadAfter(tr, last, KEY, sc.name[:32], team.state_sizes)
 
-    outc = run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=2.5, peer_timeout_s=0.15,
-                            dead_after_s=0.5)
+    outc = run_team_threads(
+        scen, tmp_path, wrap=wrap, max_duration_s=2.5, peer_timeout_s=0.15, dead_after_s=0.5
+    )
     D = 5
     for rid in (0, 1):
         o = outc[rid]
         assert o.dead == {silent_robot: last + D + 1}, o
         L = read_agent_log(tmp_path / f"robot{rid}")
         texts = [e["text"] for e in L["events"]]
-        assert f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick " \
-               f"{last})" in texts
+        assert (
+            f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick "
+            f"{last})" in texts
+        )
         after = [r for r in L["ticks"] if r["tick"] > last + D]
         assert after and all(silent_robot not in r["ids"] for r in after)
         between = [r for r in L["ticks"] if last < r["tick"] <= last + D]
@@ -166,9 +231,10 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
     a = read_agent_log(tmp_path / "robot0")["ticks"]
     b = read_agent_log(tmp_path / "robot1")["ticks"]
     assert [r["fp"] for r in a] == [r["fp"] for r in b]
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     summary, _, _ = merge_logs(tmp_path, sc)
-    (d,) = summary["dead"]
+    assert summary.launch is not None
+    (d,) = summary.launch.dead
     assert d["robot"] == silent_robot and d["agreed"] and d["removed_at_tick"] == last + D + 1
 
 
@@ -190,11 +256,40 @@ def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
         assert logs[rid]["end"]["resyncs"] >= 1
     fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
     assert fps[0][-1] == fps[1][-1] == fps[2][-1]
-    assert fps[0][bad_tick + 2:] == fps[1][bad_tick + 2:] == fps[2][bad_tick + 2:]
+    assert fps[0][bad_tick + 2 :] == fps[1][bad_tick + 2 :] == fps[2][bad_tick + 2 :]
+
+
+def test_late_message_is_fingerprint_checked_and_recovered(tmp_path: Path) -> None:
+    """A state message that arrives after its tick is checked against the receiver's tree of
+    that tick (not only counted): the wrong fingerprint it carries is found and resynced."""
+    scen = small_team(["uav0", "ugv0", "ugv1"], tmp_path / "three.json")
+    late_tick, timeout = 5, 0.3
+
+    def wrap(rid, tr, sc, team):
+        if rid != 1:
+            return tr
+        # the peers give up on tick 5 after 1.5 timeouts, then wait one more for tick 6
+        return LateWithWrongFingerprint(
+            tr, late_tick, KEY, sc.name[:32], team.state_sizes, hold_s=2.0 * timeout
+        )
+
+    run_team_threads(
+        scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=timeout, alive_period_s=0.0
+    )
+    logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in range(3)}
+    for rid in (0, 2):
+        end = logs[rid]["end"]
+        assert end["late"] >= 1, end
+        assert end["late_fp_mismatches"] >= 1 and end["fp_mismatches"] >= 1, end
+        assert end["resyncs"] >= 1
+        t5 = next(r for r in logs[rid]["ticks"] if r["tick"] == late_tick)
+        assert 1 in t5["missing"]
+    fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
+    assert fps[0][-1] == fps[1][-1] == fps[2][-1]
 
 
 def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
-    w = _LogWriter(tmp_path / LOG_NAME)
+    w = LogWriter(tmp_path / LOG_NAME)
     w.write({"type": "header", "robot_id": 0})
     for t in range(3):
         w.write({"type": "tick", "tick": t, "true": np.arange(3.0).tobytes()})
@@ -211,14 +306,24 @@ def test_log_survives_a_truncated_last_record(tmp_path: Path) -> None:
 
 def test_argument_checks_and_helpers(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
-    sc = load_scenario_arg(scen)
-    assert sc == load_scenario_arg(str(scen))
+    sc = load_scenario(scen)
+    assert sc == load_scenario(str(scen))
     bus = MemoryBus()
-    with pytest.raises(ValueError, match="exactly one"):
-        run_agent(sc, 0, transport=bus.endpoint(0), out_dir=tmp_path, lockstep=True,
-                  realtime=True)
-    with pytest.raises(ValueError, match="robot_id"):
+    with pytest.raises(ConfigurationError, match="mode"):
+        AgentOptions(mode="both")  # type: ignore[arg-type]
+    for bad_opt in (
+        {"peer_timeout_s": 0},
+        {"dead_after_s": -1.0},
+        {"realtime_budget": "x"},
+        {"realtime_chunk": 0},
+        {"realtime_expand_frac": 1.5},
+    ):
+        with pytest.raises(ValueError):  # ConfigurationError is a ValueError
+            AgentOptions(**bad_opt)
+    with pytest.raises(ConfigurationError, match="robot_id"):
         run_agent(sc, 7, transport=bus.endpoint(1), out_dir=tmp_path)
+    with pytest.raises(ValueError, match="robot_id"):
+        AgentProcess(sc, -1, transport=MemoryBus().endpoint(1), out_dir=tmp_path)
     assert team_key_expr("sar 1/uav") == "sar_1_uav"
     assert team_key_expr("") == "team"
     bad = tmp_path / "bad.json"
@@ -226,17 +331,22 @@ def test_argument_checks_and_helpers(tmp_path: Path) -> None:
     from mrptree.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"bad\.json"):
-        load_scenario_arg(bad)
+        load_scenario(bad)
     bad.write_text("{not json", encoding="utf-8")
     with pytest.raises(ScenarioError, match=r"bad\.json"):
-        load_scenario_arg(bad)
+        load_scenario(bad)
 
 
 def test_handshake_timeout_ends_with_its_exit_code(tmp_path: Path) -> None:
     scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
     bus = MemoryBus()
-    o = run_agent(load_scenario_arg(scen), 0, transport=bus.endpoint(0), out_dir=tmp_path,
-                  handshake_timeout_s=0.3, linger_s=0.0)
+    o = run_agent(
+        load_scenario(scen),
+        0,
+        transport=bus.endpoint(0),
+        out_dir=tmp_path,
+        options=AgentOptions(handshake_timeout_s=0.3, linger_s=0.0),
+    )
     assert o.reason == "handshake_timeout" and o.exit_code == 3
     L = read_agent_log(tmp_path)
     assert L["end"]["reason"] == "handshake_timeout"

@@ -23,10 +23,12 @@ import msgpack
 import numpy as np
 import pytest
 
-from mrptree.errors import MessageError
-from mrptree.net.agent_proc import load_scenario_arg, read_agent_log, team_key_expr
-from mrptree.net.launch import free_ports, launch
 from mrptree.comm.messages import PROTOCOL_VERSION, TeamMessage, decode, encode
+from mrptree.errors import MessageError
+from mrptree.net.agent_proc import team_key_expr
+from mrptree.net.agentlog import read_agent_log
+from mrptree.net.launch import free_ports, launch
+from mrptree.net.options import AgentOptions
 from mrptree.runlog import load_run
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
@@ -34,8 +36,9 @@ from mrptree.team import Team
 
 pytestmark = [
     pytest.mark.network,
-    pytest.mark.skipif(importlib.util.find_spec("zenoh") is None,
-                       reason="eclipse-zenoh not installed"),
+    pytest.mark.skipif(
+        importlib.util.find_spec("zenoh") is None, reason="eclipse-zenoh not installed"
+    ),
 ]
 
 KEY = bytes(range(32))
@@ -61,8 +64,12 @@ class Fuzzer:
         self.sizes = sizes
         self.session = zenoh.open(zenoh_config(connect=endpoints))
         base = f"mrptree/{team_key_expr(team)}/robot/"
-        self.pubs = {k: self.session.declare_publisher(
-            base + k, congestion_control=zenoh.CongestionControl.BLOCK) for k in KEYS}
+        self.pubs = {
+            k: self.session.declare_publisher(
+                base + k, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for k in KEYS
+        }
         self.lock = threading.Lock()
         self.honest: list[bytes] = []
         self.honest_tick = {0: -1, 1: -1}
@@ -90,8 +97,15 @@ class Fuzzer:
         rid = int(rng.integers(0, 2))
         tick = int(rng.integers(0, 10_000))
         state = rng.normal(size=self.sizes[rid])
-        msg = TeamMessage(team_id=team, robot_id=rid, tick=tick, k=tick * 20, state=state,
-                          fingerprint=int(rng.integers(0, 2**63)), send_time=time.time())
+        msg = TeamMessage(
+            team_id=team,
+            robot_id=rid,
+            tick=tick,
+            k=tick * 20,
+            state=state,
+            fingerprint=int(rng.integers(0, 2**63)),
+            send_time=time.time(),
+        )
         h = honest[int(rng.integers(0, len(honest)))]
         if c == 0:
             return "random", rng.bytes(int(rng.integers(0, 300)))
@@ -109,20 +123,30 @@ class Fuzzer:
         if c == 5:
             return "wrong-key", encode(msg, b"not the team key, 32 bytes long!")
         if c == 6:
-            other = TeamMessage(team_id="other-team", robot_id=rid, tick=tick, k=1, state=state,
-                                fingerprint=1, send_time=1.0)
+            other = TeamMessage(
+                team_id="other-team",
+                robot_id=rid,
+                tick=tick,
+                k=1,
+                state=state,
+                fingerprint=1,
+                send_time=1.0,
+            )
             return "other-team", encode(other, KEY)
         if c == 7:
-            return "version", signed([PROTOCOL_VERSION + 1, team, rid, tick, 1, "state", 1, 1.0,
-                                      state.tobytes()])
+            return "version", signed(
+                [PROTOCOL_VERSION + 1, team, rid, tick, 1, "state", 1, 1.0, state.tobytes()]
+            )
         if c == 8:
             bad = state.copy()
             bad[int(rng.integers(0, bad.size))] = np.nan
-            return "nan", signed([PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0,
-                                  bad.astype("<f8").tobytes()])
+            return "nan", signed(
+                [PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0, bad.astype("<f8").tobytes()]
+            )
         if c == 9:
-            return "size", signed([PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0,
-                                   np.zeros(7).tobytes()])
+            return "size", signed(
+                [PROTOCOL_VERSION, team, rid, tick, 1, "state", 1, 1.0, np.zeros(7).tobytes()]
+            )
         if c == 10:
             bad_fields = [
                 [PROTOCOL_VERSION, team, rid, -5, 1, "state", 1, 1.0, state.tobytes()],
@@ -188,7 +212,7 @@ def two_robots(path: Path) -> Path:
 
 def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Path) -> None:
     scen = two_robots(tmp_path / "fuzz2.json")
-    sc = load_scenario_arg(scen)
+    sc = load_scenario(scen)
     team = Team(sc)
     ports = free_ports(2)
     fz = Fuzzer(sc.name, [f"tcp/127.0.0.1:{p}" for p in ports], team.state_sizes)
@@ -196,8 +220,13 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
     th.start()
     out = tmp_path / "run"
     try:
-        s = launch(scen, out_dir=out, key=KEY, ports=ports, max_duration_s=DURATION_S,
-                   peer_timeout_s=20.0)
+        s = launch(
+            scen,
+            out_dir=out,
+            key=KEY,
+            ports=ports,
+            options=AgentOptions(max_duration_s=DURATION_S, peer_timeout_s=20.0),
+        )
     finally:
         fz.stop.set()
         th.join(30)
@@ -225,19 +254,33 @@ def test_fuzzed_team_rejects_everything_and_plans_as_if_unattacked(tmp_path: Pat
         for r in L["ticks"]:
             assert r["received"] == [1 - rid] and r["missing"] == [], r["tick"]
         assert end["late"] == 0
-    assert {"oversized", "malformed", "mac", "team", "version", "nonfinite", "size", "range",
-            "kind", "robot", "stale", "self"} <= set(reasons), reasons
+    assert {
+        "oversized",
+        "malformed",
+        "mac",
+        "team",
+        "version",
+        "nonfinite",
+        "size",
+        "range",
+        "kind",
+        "robot",
+        "stale",
+        "self",
+    } <= set(reasons), reasons
     # replays of the other robot's frames: stale, or duplicate when it is the newest one
     assert reasons["stale"] + reasons["duplicate"] >= 1000
-    assert s["fingerprint_disagreement_ticks"] == 0 and s["fingerprint_mismatches"] == 0
-    assert sum(s["messages_rejected"].values()) == sum(reasons.values())
+    net = s.network
+    assert net.fingerprint_disagreement_ticks == 0 and net.fingerprint_mismatches == 0
+    assert net.late_fingerprint_mismatches == 0
+    assert sum(net.messages_rejected.values()) == sum(reasons.values())
     # the same run as without the attack
     ref = MissionRunner(sc, planners="per-robot", max_duration_s=DURATION_S).run()
     log, _ = load_run(out / "run.npz")
     for k, a in ref.log.items():
-        if k != "cycle_ms":
+        if k not in ("cycle_ms", "plan_ms", "expand_ms"):  # wall-clock timings
             assert np.array_equal(a, log[k], equal_nan=a.dtype.kind == "f"), k
     for t, ag in enumerate(ref.agents):
         ticks = read_agent_log(out / f"robot{team.order[t]}")["ticks"]
         assert [r["fp"] for r in ticks] == [ag.fp_history[i] for i in range(len(ticks))]
-    assert s["tree_fingerprint"] == ref.summary["tree_fingerprint"]
+    assert s.tree_fingerprint == ref.summary.tree_fingerprint

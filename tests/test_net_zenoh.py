@@ -13,10 +13,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from mrptree.errors import MessageError
 from mrptree.comm.messages import TeamMessage, decode, encode
 from mrptree.comm.transport import MemoryBus, Transport
-from mrptree.net.zenoh_transport import ZenohTransport, handshake, zenoh_config
+from mrptree.errors import MessageError
+from mrptree.net.session import handshake
+from mrptree.net.zenoh_transport import ZenohTransport, zenoh_config
 
 TEAM = "t1"
 KEY = b"0123456789abcdef0123456789abcdef"

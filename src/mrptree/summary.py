@@ -109,6 +109,22 @@ class LaunchSection:
     per_robot: dict[str, Any]
     kills: list[dict[str, Any]] = field(default_factory=list)
     recorder: dict[str, Any] = field(default_factory=dict)
+    processes: int = 0
+    """Agent processes started."""
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    """Each agent's exit code, by robot id."""
+    mode: str = "lockstep"
+    """``lockstep`` or ``realtime``."""
+    transport: str = "zenoh"
+    authenticated: bool = False
+    """Whether the agents ran with a team HMAC key."""
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    endpoints: list[str] = field(default_factory=list)
+    options: dict[str, Any] = field(default_factory=dict)
+    """The agents' options (:class:`mrptree.net.options.AgentOptions` as a mapping)."""
+    error: str | None = None
+    """Why the launch failed (an agent died, a timeout, an interruption), None if it did not."""
 
 
 @dataclass(frozen=True)
