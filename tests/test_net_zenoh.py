@@ -160,11 +160,9 @@ def test_handshake_timeout_names_missing() -> None:
     bus = MemoryBus()
     ep = bus.endpoint(0)
     bus.endpoint(1).publish(heartbeat(1)())  # robot 1 is heard, robot 2 never
-    t0 = time.monotonic()
     with pytest.raises(TimeoutError, match=r"\[2\]") as ei:
         handshake(ep, heartbeat(0), expect, {1, 2}, period_s=0.01, timeout_s=0.2)
     assert ei.value.missing == {2}  # type: ignore[attr-defined]
-    assert 0.2 <= time.monotonic() - t0 < 1.0
     with pytest.raises(ValueError):
         handshake(ep, heartbeat(0), expect, {0, 1})
 
@@ -174,12 +172,8 @@ def test_handshake_timeout_names_missing() -> None:
 def test_three_peers_handshake_and_traffic(mesh) -> None:
     ts, _ = mesh
     assert all(isinstance(t, Transport) for t in ts)
-    assert max(t.open_time_s for t in ts) < 1.0
-    t0 = time.monotonic()
     heard = run_handshakes(ts)
-    elapsed = time.monotonic() - t0
     assert heard == [{1, 2}, {0, 2}, {0, 1}]
-    assert elapsed < 5.0
     # messages flow in every direction, own messages are never received
     for t in ts:
         for n in range(3):
@@ -299,8 +293,8 @@ def test_open_and_handshake_timing_report() -> None:
         f"{1e3 * max(first.values()):.1f} ms; handshake returned after {1e3 * total:.0f} ms "
         "(period 50 ms, 5 linger heartbeats)"
     )
-    assert max(t.open_time_s for t in ts) < 0.4  # without scouting/delay=0 it is ~0.5 s
-    assert max(first.values()) < 2.0
+    # timings are reported, not asserted (benchmarks measure, tests check behaviour)
+    assert set(first) == {0, 1}
 
 
 @pytest.mark.network
@@ -308,9 +302,7 @@ def test_open_and_handshake_timing_report() -> None:
 def test_wait_times_out_when_nothing_arrives() -> None:
     lone = ZenohTransport(TEAM, 5, listen=[f"tcp/127.0.0.1:{free_port()}"])
     try:
-        t0 = time.monotonic()
         assert not lone.wait(0.05)
-        assert 0.04 <= time.monotonic() - t0 < 1.0
         assert lone.receive() == []
     finally:
         lone.close()

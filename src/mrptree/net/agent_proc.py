@@ -101,7 +101,9 @@ current tick; the file is not fsync'ed, so an OS crash may lose more). Arrays ar
 little-endian byte strings. ``type`` is one of
 
 * ``header``: robot id and name, team-order index, scenario name, seed, mode, options, pid;
-* ``tick``: ``tick``, ``wall`` (time.time()), ``true`` (own true state at the tick), ``meas``
+* ``tick``: ``tick``, ``wall`` (time.time() when written), ``slot_wall`` (realtime: the wall
+  time the tick's slot began, epoch + tick * cycle_s; lockstep: None), ``true`` (own true state
+  at the tick), ``meas``
   (own measured state), ``ref`` (own applied reference), ``true_sub`` (own true state after each
   control step of this cycle, ``(substeps, nx)``; empty at the final tick), ``k_team``, ``k``,
   ``fp`` (committed fingerprint after the cycle), ``stage``, ``safety``, ``arrived``,
@@ -401,6 +403,7 @@ class AgentProcess:
         self.events: list[str] = []
         self.last_rec: dict[str, Any] | None = None
         self.epoch_mono = 0.0
+        self.epoch_wall: float | None = None
         self.rt_max_samples = 0
         self.substeps = int(sc.timing.substeps)
         self.final_state = np.zeros(self.team0.nx(self.own_t0))
@@ -612,6 +615,7 @@ class AgentProcess:
         self.alive.start()
         if o.realtime:
             epoch_wall = realtime_epoch(ready_wall, self.peers.ready, o.start_delay_s)
+            self.epoch_wall = epoch_wall
             self.epoch_mono = time.monotonic() + (epoch_wall - time.time())
 
     # -- one tick -------------------------------------------------------------------------------
@@ -765,6 +769,7 @@ class AgentProcess:
             "type": "tick",
             "tick": tick,
             "wall": time.time(),
+            "slot_wall": None if self.epoch_wall is None else self.epoch_wall + tick * self.cycle_s,
             "true": f64(true),
             "meas": f64(meas),
             "ref": f64(ref),
