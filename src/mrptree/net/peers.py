@@ -26,6 +26,8 @@ from typing import Protocol
 
 import numpy as np
 
+from mrptree.tick import StateReport
+
 __all__ = [
     "MAX_PENDING_TICKS",
     "PeerMessage",
@@ -39,21 +41,12 @@ MAX_PENDING_TICKS = 256
 """Future ticks buffered per agent (a teammate is at most a few ticks ahead in lockstep)."""
 
 
-class PeerMessage(Protocol):
-    """What the peer table reads of a message (a ``TeamMessage`` is one)."""
+class PeerMessage(StateReport, Protocol):
+    """What the peer table reads of a message (a ``TeamMessage`` is one): the tick core's
+    :class:`~mrptree.tick.StateReport` plus the kind and the send time."""
 
     @property
-    def robot_id(self) -> int: ...
-    @property
     def kind(self) -> str: ...
-    @property
-    def tick(self) -> int: ...
-    @property
-    def k(self) -> int: ...
-    @property
-    def state(self) -> np.ndarray: ...
-    @property
-    def fingerprint(self) -> int: ...
     @property
     def send_time(self) -> float: ...
 
