@@ -155,24 +155,40 @@ def run(
             ),
             highlight=False,
         )
-    runner = MissionRunner(sc, seed=seed, alpha=alpha, planners=mode, max_duration_s=max_duration)
+    runner = MissionRunner(
+        sc,
+        seed=seed,
+        alpha=alpha,
+        planners=mode,
+        max_duration_s=max_duration,
+        snapshot_every_s=1.0,
+    )
     with _progress(f"{sc.name} ({mode})") as prog:
         task = prog.add_task("run", total=runner.max_ticks)
         res = runner.run(progress=lambda k, n: prog.update(task, completed=k))
     s = res.summary
     save_run(out, s.to_dict(), res.log, res.snapshots)
+    write_scenario(out, runner.scenario)
     if plots:
-        from mrptree.viz.plots import top_view, view_3d
+        from mrptree.viz.plots import top_view, tree_to_show, view_3d
 
         title = (
             f"{sc.name}: {runner.team.nA} UAV + {runner.team.nG} UGV, seed {s.seed}, "
             f"alpha {s.alpha}, {'complete' if s.mission_complete else 'incomplete'} "
             f"at {s.completion_time_s or s.cycles * sc.timing.cycle_s:.1f} s"
         )
-        top_view(sc, res.log, res.snapshots[-1], out / "top_view.png", title)
+        top_view(sc, res.log, tree_to_show(res.snapshots), out / "top_view.png", title)
         view_3d(sc, res.log, out / "view_3d.png", title)
     console.print(one_line_result(s, str(out)), highlight=False)
     raise typer.Exit(0 if s.mission_complete else 1)
+
+
+def write_scenario(out: Path, sc) -> Path:
+    """``scenario.json`` next to the run log (what ``animate``, ``view`` and ``export`` draw)."""
+    path = out / "scenario.json"
+    if not path.exists():
+        path.write_text(json.dumps(sc.model_dump(mode="json"), indent=1) + "\n", encoding="utf-8")
+    return path
 
 
 def one_line_result(s, where: str) -> str:

@@ -27,6 +27,8 @@ UGV_COLORS = [
 ]
 BASE_COLOR = "tab:blue"
 SITE_COLOR = "tab:red"
+TREE_COLOR = "#2f6fb0"
+"""The tree's edges: a mid blue that shows on the white ground and the grey obstacles."""
 
 
 def new_figure(**kwargs: Any) -> Figure:
@@ -76,8 +78,30 @@ def draw_world(ax, scenario: Any) -> None:
     ax.set_ylabel("y (m)")
 
 
+def tree_to_show(snaps: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The snapshot a final top view shows: the last one whose tree reaches the last goal.
+
+    The very last snapshot (the mission complete) is a tree pruned to the few nodes inside
+    the goal; the moment the tree first reached the last stage's goal shows the tree that
+    found the route. Without such a snapshot: the largest tree of the last stage.
+    """
+    if not snaps:
+        return None
+    last_stage = max(int(s["stage"]) for s in snaps)
+    reach = [s for s in snaps if str(s["label"]).startswith("tree reaches goal")]
+    reach = [s for s in reach if int(s["stage"]) == last_stage] or reach
+    if reach:
+        return reach[-1]
+    same = [s for s in snaps if int(s["stage"]) == last_stage]
+    return max(same, key=lambda s: len(s["centres"]))
+
+
 def draw_tree(
-    ax, snap: dict[str, Any], color: str = "0.55", path_label: str = "best path $P$"
+    ax,
+    snap: dict[str, Any],
+    color: str = TREE_COLOR,
+    path_label: str = "best path $P$",
+    tree_label: str = "tree $T_r$ (formation centres)",
 ) -> None:
     C = np.asarray(snap["centres"])
     P = np.asarray(snap["parents"])
@@ -88,9 +112,10 @@ def draw_tree(
             LineCollection(
                 list(segs),
                 colors=color,
-                linewidths=0.4,
+                linewidths=0.6,
+                alpha=0.75,
                 zorder=4,
-                label="tree $T_r$ (formation centres)",
+                label=tree_label,
             )
         )
     path = np.asarray(snap["path"])
@@ -98,7 +123,22 @@ def draw_tree(
         ax.plot(path[:, 0], path[:, 1], "k:", lw=1.8, zorder=6, label=path_label)
 
 
-def draw_trajectories(ax, log: dict[str, np.ndarray], upto: int | None = None) -> None:
+def robot_names(scenario: Any) -> tuple[list[str], list[str]]:
+    """The UAVs' and the UGVs' names in team order (the run log's column order)."""
+    robots = getattr(scenario, "robots", None) or []
+    return (
+        [r.name for r in robots if r.type == "uav"],
+        [r.name for r in robots if r.type == "ugv"],
+    )
+
+
+def draw_trajectories(
+    ax,
+    log: dict[str, np.ndarray],
+    upto: int | None = None,
+    names: tuple[list[str], list[str]] | None = None,
+) -> None:
+    """Trajectories, one colour per car (named in the legend), the UAVs in red."""
     tu = log["true_uav"][:upto] if upto is not None else log["true_uav"]
     tg = log["true_ugv"][:upto] if upto is not None else log["true_ugv"]
     for i in range(tu.shape[1]):
@@ -108,18 +148,20 @@ def draw_trajectories(ax, log: dict[str, np.ndarray], upto: int | None = None) -
             color=UAV_COLOR,
             lw=1.0,
             zorder=7,
-            label="UAV trajectories" if i == 0 else None,
+            label=("UAV trajectories" if tu.shape[1] > 1 else "UAV trajectory") if i == 0 else None,
         )
         ax.plot(tu[-1, i, 0], tu[-1, i, 1], "^", color=UAV_COLOR, ms=6, mec="k", zorder=8)
+    ugv_names = names[1] if names else []
     for i in range(tg.shape[1]):
         col = UGV_COLORS[i % len(UGV_COLORS)]
+        name = ugv_names[i] if i < len(ugv_names) else f"UGV {i}"
         ax.plot(
             tg[:, i, 0],
             tg[:, i, 1],
             color=col,
             lw=1.0,
             zorder=7,
-            label="UGV trajectories" if i == 0 else None,
+            label=f"{name} (UGV) trajectory",
         )
         ax.plot(tg[-1, i, 0], tg[-1, i, 1], "s", color=col, ms=5, mec="k", zorder=8)
 
@@ -136,8 +178,11 @@ def top_view(
     ax = fig.subplots()
     draw_world(ax, scenario)
     if snap is not None:
-        draw_tree(ax, snap, path_label=path_label)
-    draw_trajectories(ax, log)
+        label = "tree $T_r$ (formation centres)"
+        if "t_s" in snap:
+            label += f", t = {float(snap['t_s']):.1f} s"
+        draw_tree(ax, snap, path_label=path_label, tree_label=label)
+    draw_trajectories(ax, log, names=robot_names(scenario))
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
     fig.tight_layout()
@@ -165,7 +210,7 @@ def panels(
         s = snaps[k]
         draw_world(ax, scenario)
         draw_tree(ax, s)
-        draw_trajectories(ax, log, upto=int(s["tick"]) + 1)
+        draw_trajectories(ax, log, upto=int(s["tick"]) + 1, names=robot_names(scenario))
         ax.set_title(f"({chr(97 + k)}) {s['label']}, t = {s['t_s']:.1f} s", fontsize=9)
         if k == 0:
             ax.legend(loc="upper left", fontsize=6, framealpha=0.85)
