@@ -43,7 +43,7 @@ def _load(scenario: str, **overrides):
         raise typer.Exit(2) from None
 
 
-def _progress(total_label: str):
+def _progress(total_label: str, unit: str = "cycles"):
     from rich.progress import (
         BarColumn,
         Progress,
@@ -55,7 +55,7 @@ def _progress(total_label: str):
     return Progress(
         TextColumn(total_label),
         BarColumn(),
-        TextColumn("{task.completed}/{task.total} cycles"),
+        TextColumn("{task.completed}/{task.total} " + unit),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
         console=err,
@@ -132,6 +132,9 @@ def run(
     noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
     max_duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
+    animate: Annotated[
+        bool, typer.Option("--animate", help="also write mission.mp4 (needs the viz extra)")
+    ] = False,
 ) -> None:
     """Run the whole mission with MRPT and write summary.json, run.npz and figures."""
     overrides = {"noise": {"profile": noise}} if noise else {}
@@ -139,6 +142,8 @@ def run(
         err.print("[bold red]error:[/] --alpha must be >= 0")
         raise typer.Exit(2)
     sc = _load(scenario, **overrides)
+    if animate:
+        _need_extra("viz", "imageio_ffmpeg", "PIL")
     from mrptree.runlog import save_run
     from mrptree.sim.run import MissionRunner, shared_is_exact
 
@@ -179,6 +184,8 @@ def run(
         )
         top_view(sc, res.log, tree_to_show(res.snapshots), out / "top_view.png", title)
         view_3d(sc, res.log, out / "view_3d.png", title)
+    if animate:
+        _animate(runner.scenario, res.log, res.snapshots, out / "mission.mp4", 10.0, 2.0, False)
     console.print(one_line_result(s, str(out)), highlight=False)
     raise typer.Exit(0 if s.mission_complete else 1)
 
@@ -189,6 +196,151 @@ def write_scenario(out: Path, sc) -> Path:
     if not path.exists():
         path.write_text(json.dumps(sc.model_dump(mode="json"), indent=1) + "\n", encoding="utf-8")
     return path
+
+
+def _need_extra(extra: str, *modules: str) -> None:
+    """Exit 2 with the extra to install when one of ``modules`` cannot be imported."""
+    import importlib
+
+    for m in modules:
+        try:
+            importlib.import_module(m)
+        except ImportError:
+            err.print(
+                f"[bold red]error:[/] this command needs the {extra!r} extra "
+                f"({m} is not installed): pip install 'mrptree[{extra}]'",
+                highlight=False,
+            )
+            raise typer.Exit(2) from None
+
+
+def _load_run_dir(run_dir: Path):
+    """``(scenario, log, snapshots)`` of a run directory written by ``mrptree run``.
+
+    The scenario comes from ``scenario.json``; a run written before that file existed
+    falls back on the bundled scenario named in ``summary.json`` (with a warning).
+    """
+    from mrptree.errors import ScenarioError
+    from mrptree.runlog import load_run
+    from mrptree.scenario import bundled_scenarios, load_scenario, parse_scenario
+
+    npz = run_dir / "run.npz"
+    if not npz.is_file():
+        err.print(f"[bold red]error:[/] {npz} not found (a directory written by mrptree run)")
+        raise typer.Exit(2)
+    log, snaps = load_run(npz)
+    js = run_dir / "scenario.json"
+    try:
+        if js.is_file():
+            sc = parse_scenario(json.loads(js.read_text(encoding="utf-8")), str(js))
+        else:
+            summary_p = run_dir / "summary.json"
+            name = None
+            if summary_p.is_file():
+                name = json.loads(summary_p.read_text(encoding="utf-8")).get("scenario")
+            if name not in bundled_scenarios():
+                err.print(
+                    f"[bold red]error:[/] {js} not found and the run's scenario {name!r} is "
+                    "not a bundled one (mrptree run writes scenario.json)"
+                )
+                raise typer.Exit(2)
+            err.print(f"warning: {js} not found; drawing the bundled scenario {name!r}")
+            sc = load_scenario(name)
+    except ScenarioError as e:
+        err.print(f"[bold red]error:[/] {e}", highlight=False)
+        raise typer.Exit(2) from None
+    return sc, log, snaps
+
+
+def _animate(sc, log, snaps, out: Path, fps: float, speed: float, three_d: bool) -> Path:
+    from mrptree.viz.animate import frame_count, write_animation
+
+    n = frame_count(float(log["t"][-1] - log["t"][0]), fps, speed)
+    with _progress(f"animate {out.name}", unit="frames") as prog:
+        task = prog.add_task("frames", total=n)
+        write_animation(
+            out,
+            sc,
+            log,
+            snaps,
+            fps=fps,
+            speed=speed,
+            three_d=three_d,
+            progress=lambda k, _n: prog.update(task, completed=k),
+        )
+    size = out.stat().st_size / 1e6
+    err.print(f"{out}: {n} frames at {fps:g} fps, {speed:g}x mission speed, {size:.1f} MB")
+    return out
+
+
+@app.command()
+def animate(
+    run_dir: Annotated[Path, typer.Argument(help="directory written by mrptree run")],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="mission.mp4 or mission.gif (default: RUN_DIR/mission.mp4)"),
+    ] = None,
+    fps: Annotated[float, typer.Option(help="video frames per second", min=0.1)] = 10.0,
+    speed: Annotated[float, typer.Option(help="mission seconds per video second", min=0.01)] = 2.0,
+    three_d: Annotated[
+        bool, typer.Option("--3d", help="a 3D view instead of the top view")
+    ] = False,
+) -> None:
+    """Animate a run: robots, trails, the tree and best path, safety actions (MP4 or GIF)."""
+    _need_extra("viz", "imageio_ffmpeg", "PIL")
+    out = out or run_dir / "mission.mp4"
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        err.print(f"[bold red]error:[/] --out {out}: the animation is written as .mp4 or .gif")
+        raise typer.Exit(2)
+    sc, log, snaps = _load_run_dir(run_dir)
+    _animate(sc, log, snaps, out, fps, speed, three_d)
+    console.print(str(out), highlight=False)
+
+
+@app.command()
+def view(
+    run_dir: Annotated[Path, typer.Argument(help="directory written by mrptree run")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="HTML file (default: RUN_DIR/view.html)")
+    ] = None,
+) -> None:
+    """Write one self-contained HTML page (works offline) to replay a run in a browser."""
+    _need_extra("viz", "plotly")
+    from mrptree.viz.view import write_view
+
+    out = out or run_dir / "view.html"
+    sc, log, snaps = _load_run_dir(run_dir)
+    write_view(out, sc, log, snaps)
+    err.print(f"{out}: {out.stat().st_size / 1e6:.1f} MB; open it in a web browser")
+    console.print(str(out), highlight=False)
+
+
+class ExportFormat(str, Enum):
+    mcap = "mcap"
+
+
+@app.command()
+def export(
+    run_dir: Annotated[Path, typer.Argument(help="directory written by mrptree run")],
+    format: Annotated[ExportFormat, typer.Option("--format", help="file format")] = (
+        ExportFormat.mcap
+    ),
+    out: Annotated[
+        Path | None, typer.Option("--out", help="output file (default: RUN_DIR/run.mcap)")
+    ] = None,
+) -> None:
+    """Export a run as an MCAP recording with Foxglove schemas (open it in Foxglove)."""
+    _need_extra("foxglove", "foxglove", "mcap")
+    from mrptree.viz.export import write_mcap
+
+    out = out or run_dir / "run.mcap"
+    sc, log, snaps = _load_run_dir(run_dir)
+    counts = write_mcap(out, sc, log, snaps)
+    err.print(
+        f"{out}: {sum(counts.values())} messages on {len(counts)} topics, "
+        f"{out.stat().st_size / 1e6:.1f} MB; in Foxglove: File > Open local file"
+    )
+    console.print(str(out), highlight=False)
 
 
 def one_line_result(s, where: str) -> str:
