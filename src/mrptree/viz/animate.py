@@ -150,7 +150,7 @@ class MissionFrames:
         ax.add_collection(self.tree)
         (self.path,) = ax.plot([], [], color="k", lw=1.8, ls=":", zorder=6)
         self.trails = []
-        for i in range(self.nA):
+        for _ in range(self.nA):
             (ln,) = ax.plot([], [], color=UAV_COLOR, lw=1.0, alpha=0.8, zorder=7)
             self.trails.append(ln)
         for i in range(self.nG):
