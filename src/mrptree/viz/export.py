@@ -201,20 +201,29 @@ def write_mcap(
             world_ch,
             fm.SceneUpdate(
                 entities=[
-                    fm.SceneEntity(timestamp=stamp(ns0), frame_id="world", id="obstacles",
-                                   cubes=cubes),
-                    fm.SceneEntity(timestamp=stamp(ns0), frame_id="world", id="goals",
-                                   cylinders=goals),
                     fm.SceneEntity(
-                        timestamp=stamp(ns0), frame_id="world", id="workspace",
-                        lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip,
-                                                thickness=0.1, points=border,
-                                                color=color("k"))],
+                        timestamp=stamp(ns0), frame_id="world", id="obstacles", cubes=cubes
+                    ),
+                    fm.SceneEntity(
+                        timestamp=stamp(ns0), frame_id="world", id="goals", cylinders=goals
+                    ),
+                    fm.SceneEntity(
+                        timestamp=stamp(ns0),
+                        frame_id="world",
+                        id="workspace",
+                        lines=[
+                            fm.LinePrimitive(
+                                type=fm.LinePrimitiveLineType.LineStrip,
+                                thickness=0.1,
+                                points=border,
+                                color=color("k"),
+                            )
+                        ],
                     ),
                 ]
             ),
             ns0,
-        )  # fmt: skip
+        )
 
         # -- every tick: robots, transforms, states, mission status ---------------------
         meas_uav = np.asarray(log.get("meas_uav", uav), dtype=np.float64)
@@ -237,45 +246,65 @@ def write_mcap(
                     x, y, z = uav[k, r, :3]
                     q = _quat(*uav[k, r, 6:9])
                     kind, true, meas, pred, ref = (
-                        "uav", uav[k, r], meas_uav[k, r], pred_uav[k, r], ref_uav[k, r]
-                    )  # fmt: skip
+                        "uav",
+                        uav[k, r],
+                        meas_uav[k, r],
+                        pred_uav[k, r],
+                        ref_uav[k, r],
+                    )
                     prim: dict[str, Any] = {
                         "spheres": [
-                            fm.SpherePrimitive(pose=pose(x, y, z, q),
-                                               size=fm.Vector3(x=0.8, y=0.8, z=0.4),
-                                               color=color(UAV_COLOR))
+                            fm.SpherePrimitive(
+                                pose=pose(x, y, z, q),
+                                size=fm.Vector3(x=0.8, y=0.8, z=0.4),
+                                color=color(UAV_COLOR),
+                            )
                         ]
-                    }  # fmt: skip
+                    }
                     layout = UAV_LAYOUT
                 else:
                     i = r - nA
                     x, y, z = ugv[k, i, 0], ugv[k, i, 1], 0.0
                     q = _quat(0.0, 0.0, ugv[k, i, 3])
                     kind, true, meas, pred, ref = (
-                        "ugv", ugv[k, i], meas_ugv[k, i], pred_ugv[k, i], ref_ugv[k, i]
-                    )  # fmt: skip
+                        "ugv",
+                        ugv[k, i],
+                        meas_ugv[k, i],
+                        pred_ugv[k, i],
+                        ref_ugv[k, i],
+                    )
                     prim = {
                         "cubes": [
-                            fm.CubePrimitive(pose=pose(x, y, 0.25, q),
-                                             size=fm.Vector3(x=1.2, y=0.8, z=0.5),
-                                             color=color(UGV_COLORS[i % len(UGV_COLORS)]))
+                            fm.CubePrimitive(
+                                pose=pose(x, y, 0.25, q),
+                                size=fm.Vector3(x=1.2, y=0.8, z=0.5),
+                                color=color(UGV_COLORS[i % len(UGV_COLORS)]),
+                            )
                         ]
-                    }  # fmt: skip
+                    }
                     layout = UGV_LAYOUT
                 prim["texts"] = [
-                    fm.TextPrimitive(pose=pose(x, y, z + 1.0), billboard=True, font_size=14.0,
-                                     scale_invariant=True, color=color("k"), text=names[r])
-                ]  # fmt: skip
+                    fm.TextPrimitive(
+                        pose=pose(x, y, z + 1.0),
+                        billboard=True,
+                        font_size=14.0,
+                        scale_invariant=True,
+                        color=color("k"),
+                        text=names[r],
+                    )
+                ]
                 ents.append(fm.SceneEntity(timestamp=ts, frame_id="world", id=names[r], **prim))
                 log_to(
                     tf_ch[r],
                     fm.FrameTransform(
-                        timestamp=ts, parent_frame_id="world", child_frame_id=names[r],
+                        timestamp=ts,
+                        parent_frame_id="world",
+                        child_frame_id=names[r],
                         translation=fm.Vector3(x=x, y=y, z=z),
                         rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
                     ),
                     ns,
-                )  # fmt: skip
+                )
                 log_to(
                     state_ch[r],
                     {
@@ -327,34 +356,47 @@ def write_mcap(
             lines = []
             if idx:
                 lines.append(
-                    fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.05,
-                                     points=points, indices=idx, color=color(TREE_COLOR, 0.7))
-                )  # fmt: skip
+                    fm.LinePrimitive(
+                        type=fm.LinePrimitiveLineType.LineList,
+                        thickness=0.05,
+                        points=points,
+                        indices=idx,
+                        color=color(TREE_COLOR, 0.7),
+                    )
+                )
             if len(p3) > 1:
                 lines.append(
-                    fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.15,
-                                     points=[fm.Point3(x=a, y=b, z=c) for a, b, c in p3.tolist()],
-                                     color=color("k"))
-                )  # fmt: skip
+                    fm.LinePrimitive(
+                        type=fm.LinePrimitiveLineType.LineStrip,
+                        thickness=0.15,
+                        points=[fm.Point3(x=a, y=b, z=c) for a, b, c in p3.tolist()],
+                        color=color("k"),
+                    )
+                )
             log_to(
                 tree_ch,
                 fm.SceneUpdate(
                     entities=[
-                        fm.SceneEntity(timestamp=ts, frame_id="world", id="tree", lines=lines,
-                                       metadata=[fm.KeyValuePair(key="label",
-                                                                 value=str(s["label"]))])
+                        fm.SceneEntity(
+                            timestamp=ts,
+                            frame_id="world",
+                            id="tree",
+                            lines=lines,
+                            metadata=[fm.KeyValuePair(key="label", value=str(s["label"]))],
+                        )
                     ]
                 ),
                 ns,
-            )  # fmt: skip
+            )
             log_to(
                 path_ch,
                 fm.PosesInFrame(
-                    timestamp=ts, frame_id="world",
+                    timestamp=ts,
+                    frame_id="world",
                     poses=[pose(a, b, c) for a, b, c in p3.tolist()],
                 ),
                 ns,
-            )  # fmt: skip
+            )
     finally:
         writer.close()
     return counts

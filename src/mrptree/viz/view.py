@@ -67,9 +67,19 @@ def _boxes(scenario: Any) -> dict[str, Any]:
     sz = scenario.workspace.size_m[2]
     xs, ys, zs, ii, jj, kk, cols = [], [], [], [], [], [], []
     tri = [
-        (0, 1, 3), (0, 3, 2), (4, 5, 7), (4, 7, 6), (0, 1, 5), (0, 5, 4),
-        (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 3, 7), (1, 7, 5),
-    ]  # fmt: skip
+        (0, 1, 3),
+        (0, 3, 2),
+        (4, 5, 7),
+        (4, 7, 6),
+        (0, 1, 5),
+        (0, 5, 4),
+        (2, 3, 7),
+        (2, 7, 6),
+        (0, 2, 6),
+        (0, 6, 4),
+        (1, 3, 7),
+        (1, 7, 5),
+    ]
     for o in scenario.workspace.obstacles:
         (x0, y0, z0), (x1, y1, z1) = o.min_m, o.max_m
         base = len(xs)
@@ -142,7 +152,7 @@ def build_figure(
                 y=p[:, 1],
                 z=p[:, 2],
                 text=[f"{n} {z:.1f} m" for n, z in zip(names, p[:, 2], strict=True)],
-            ),  # fmt: skip
+            ),
             go.Scatter(x=seg[:, 0], y=seg[:, 1]),
             go.Scatter(x=path[:, 0], y=path[:, 1]),
             go.Scatter(x=p[:, 0], y=p[:, 1]),
@@ -177,10 +187,17 @@ def build_figure(
     )
     # static: obstacles, goals
     fig.add_trace(
-        go.Mesh3d(**_boxes(scenario), opacity=0.55, flatshading=True, name="obstacles",
-                  hoverinfo="skip", showlegend=True),
-        row=1, col=1,
-    )  # fmt: skip
+        go.Mesh3d(
+            **_boxes(scenario),
+            opacity=0.55,
+            flatshading=True,
+            name="obstacles",
+            hoverinfo="skip",
+            showlegend=True,
+        ),
+        row=1,
+        col=1,
+    )
     ang = np.linspace(0, 2 * np.pi, 64)
     for j, st in enumerate(scenario.mission.stages):
         cx, cy = st.goal.center_m
@@ -188,57 +205,156 @@ def build_figure(
         col = "#1f77b4" if j == len(scenario.mission.stages) - 1 else "#d62728"
         gx, gy = cx + r * np.cos(ang), cy + r * np.sin(ang)
         fig.add_trace(
-            go.Scatter3d(x=gx, y=gy, z=0 * gx, mode="lines", line={"color": col, "dash": "dash"},
-                         name=f"goal: {st.name}", legendgroup=f"goal{j}", hoverinfo="skip"),
-            row=1, col=1,
-        )  # fmt: skip
+            go.Scatter3d(
+                x=gx,
+                y=gy,
+                z=0 * gx,
+                mode="lines",
+                line={"color": col, "dash": "dash"},
+                name=f"goal: {st.name}",
+                legendgroup=f"goal{j}",
+                hoverinfo="skip",
+            ),
+            row=1,
+            col=1,
+        )
         fig.add_trace(
-            go.Scatter(x=gx, y=gy, mode="lines", line={"color": col, "dash": "dash"},
-                       name=f"goal: {st.name}", legendgroup=f"goal{j}", showlegend=False,
-                       hoverinfo="skip"),
-            row=1, col=2,
-        )  # fmt: skip
+            go.Scatter(
+                x=gx,
+                y=gy,
+                mode="lines",
+                line={"color": col, "dash": "dash"},
+                name=f"goal: {st.name}",
+                legendgroup=f"goal{j}",
+                showlegend=False,
+                hoverinfo="skip",
+            ),
+            row=1,
+            col=2,
+        )
     for o in scenario.workspace.obstacles:
         (x0, y0, _z0), (x1, y1, z1) = o.min_m, o.max_m
         g = int(255 * (0.35 + 0.5 * (1 - z1 / sz)))
         fig.add_shape(
-            type="rect", x0=x0, y0=y0, x1=x1, y1=y1, fillcolor=f"rgb({g},{g},{g})",
-            line={"color": "black", "width": 1}, layer="below", row=1, col=2,
-        )  # fmt: skip
+            type="rect",
+            x0=x0,
+            y0=y0,
+            x1=x1,
+            y1=y1,
+            fillcolor=f"rgb({g},{g},{g})",
+            line={"color": "black", "width": 1},
+            layer="below",
+            row=1,
+            col=2,
+        )
     n_static = len(fig.data)
     # dynamic traces (styles here, data from the first frame)
     first = dynamic(0)
     styles: list[tuple[dict[str, Any], int]] = [
-        ({"mode": "lines", "line": {"color": tree_col, "width": 1.5}, "opacity": 0.6,
-          "name": "tree", "legendgroup": "tree", "hoverinfo": "skip"}, 1),
-        ({"mode": "lines", "line": {"color": "black", "width": 5}, "name": "best path",
-          "legendgroup": "path", "hoverinfo": "skip"}, 1),
-        ({"mode": "markers", "marker": {"color": colors, "size": 6,
-          "line": {"color": "black", "width": 1}}, "name": "robots", "hoverinfo": "text"}, 1),
-        ({"mode": "lines", "line": {"color": tree_col, "width": 0.8}, "opacity": 0.7,
-          "legendgroup": "tree", "showlegend": False, "hoverinfo": "skip"}, 2),
-        ({"mode": "lines", "line": {"color": "black", "width": 2.5, "dash": "dot"},
-          "legendgroup": "path", "showlegend": False, "hoverinfo": "skip"}, 2),
-        ({"mode": "markers+text", "text": names, "textposition": "top right",
-          "marker": {"color": colors, "size": [13] * nA + [4] * nG,
-                     "line": {"color": "black", "width": 1}},
-          "showlegend": False, "hoverinfo": "text+x+y"}, 2),
-    ]  # fmt: skip
+        (
+            {
+                "mode": "lines",
+                "line": {"color": tree_col, "width": 1.5},
+                "opacity": 0.6,
+                "name": "tree",
+                "legendgroup": "tree",
+                "hoverinfo": "skip",
+            },
+            1,
+        ),
+        (
+            {
+                "mode": "lines",
+                "line": {"color": "black", "width": 5},
+                "name": "best path",
+                "legendgroup": "path",
+                "hoverinfo": "skip",
+            },
+            1,
+        ),
+        (
+            {
+                "mode": "markers",
+                "marker": {"color": colors, "size": 6, "line": {"color": "black", "width": 1}},
+                "name": "robots",
+                "hoverinfo": "text",
+            },
+            1,
+        ),
+        (
+            {
+                "mode": "lines",
+                "line": {"color": tree_col, "width": 0.8},
+                "opacity": 0.7,
+                "legendgroup": "tree",
+                "showlegend": False,
+                "hoverinfo": "skip",
+            },
+            2,
+        ),
+        (
+            {
+                "mode": "lines",
+                "line": {"color": "black", "width": 2.5, "dash": "dot"},
+                "legendgroup": "path",
+                "showlegend": False,
+                "hoverinfo": "skip",
+            },
+            2,
+        ),
+        (
+            {
+                "mode": "markers+text",
+                "text": names,
+                "textposition": "top right",
+                "marker": {
+                    "color": colors,
+                    "size": [13] * nA + [4] * nG,
+                    "line": {"color": "black", "width": 1},
+                },
+                "showlegend": False,
+                "hoverinfo": "text+x+y",
+            },
+            2,
+        ),
+    ]
     for i in range(nG):
         styles.append(
-            ({"mode": "lines", "fill": "toself", "fillcolor": colors[nA + i],
-              "line": {"color": "black", "width": 1}, "showlegend": False,
-              "hoverinfo": "skip"}, 2)
-        )  # fmt: skip
+            (
+                {
+                    "mode": "lines",
+                    "fill": "toself",
+                    "fillcolor": colors[nA + i],
+                    "line": {"color": "black", "width": 1},
+                    "showlegend": False,
+                    "hoverinfo": "skip",
+                },
+                2,
+            )
+        )
     for r in range(nA + nG):
         styles.append(
-            ({"mode": "lines", "line": {"color": colors[r], "width": 3}, "name": names[r],
-              "legendgroup": names[r]}, 1)
-        )  # fmt: skip
+            (
+                {
+                    "mode": "lines",
+                    "line": {"color": colors[r], "width": 3},
+                    "name": names[r],
+                    "legendgroup": names[r],
+                },
+                1,
+            )
+        )
         styles.append(
-            ({"mode": "lines", "line": {"color": colors[r], "width": 1.5},
-              "legendgroup": names[r], "showlegend": False}, 2)
-        )  # fmt: skip
+            (
+                {
+                    "mode": "lines",
+                    "line": {"color": colors[r], "width": 1.5},
+                    "legendgroup": names[r],
+                    "showlegend": False,
+                },
+                2,
+            )
+        )
     for tr, (style, col) in zip(first, styles, strict=True):
         tr.update(**style)
         fig.add_trace(tr, row=1, col=col)
@@ -260,11 +376,17 @@ def build_figure(
         {
             "label": f.name,
             "method": "animate",
-            "args": [[f.name], {"frame": {"duration": 0, "redraw": True}, "mode": "immediate",
-                                "transition": {"duration": 0}}],
+            "args": [
+                [f.name],
+                {
+                    "frame": {"duration": 0, "redraw": True},
+                    "mode": "immediate",
+                    "transition": {"duration": 0},
+                },
+            ],
         }
         for f in frames
-    ]  # fmt: skip
+    ]
     fig.update_layout(
         height=760,
         margin={"l": 10, "r": 10, "t": 70, "b": 10},
@@ -318,7 +440,7 @@ def build_figure(
                         ],
                     },
                 ],
-            }  # fmt: skip
+            }
         ],
         sliders=[
             {
