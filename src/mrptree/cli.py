@@ -182,7 +182,13 @@ def run(
             f"alpha {s.alpha}, {'complete' if s.mission_complete else 'incomplete'} "
             f"at {s.completion_time_s or s.cycles * sc.timing.cycle_s:.1f} s"
         )
-        top_view(sc, res.log, tree_to_show(res.snapshots), out / "top_view.png", title)
+        top_view(
+            sc,
+            res.log,
+            tree_to_show(res.snapshots, len(sc.mission.stages) - 1),
+            out / "top_view.png",
+            title,
+        )
         view_3d(sc, res.log, out / "view_3d.png", title)
     if animate:
         _animate(runner.scenario, res.log, res.snapshots, out / "mission.mp4", 10.0, 2.0, False)
@@ -206,9 +212,11 @@ def _need_extra(extra: str, *modules: str) -> None:
         try:
             importlib.import_module(m)
         except ImportError:
+            from rich.markup import escape
+
             err.print(
                 f"[bold red]error:[/] this command needs the {extra!r} extra "
-                f"({m} is not installed): pip install 'mrptree[{extra}]'",
+                + escape(f"({m} is not installed): pip install 'mrptree[{extra}]'"),
                 highlight=False,
             )
             raise typer.Exit(2) from None

@@ -245,7 +245,7 @@ class MissionFrames:
             P = np.asarray(snap["parents"])
             m = P >= 0
             if C.shape[0] > 1 and m.any():
-                self.tree.set_segments(np.stack([C[P[m], :2], C[m, :2]], axis=1))
+                self.tree.set_segments(list(np.stack([C[P[m], :2], C[m, :2]], axis=1)))
             else:
                 self.tree.set_segments([])
             path = np.asarray(snap["path"], dtype=np.float64)
@@ -289,7 +289,7 @@ class MissionFrames:
         from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
         fig = self.fig
-        ax = fig.add_subplot(111, projection="3d")
+        ax: Any = fig.add_subplot(111, projection="3d")
         self.ax = ax
         sx, sy, sz = self.scenario.workspace.size_m
         faces = []
@@ -338,7 +338,7 @@ class MissionFrames:
     def _draw_3d(self, time_s: float) -> None:
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-        ax = self.ax
+        ax: Any = self.ax
         for a in self.dyn:
             a.remove()
         self.dyn = []
@@ -479,21 +479,40 @@ def _write_mp4(out: Path, frames: Iterator[np.ndarray], size: tuple[int, int], f
         writer.close()
 
 
+def gif_palette() -> np.ndarray:
+    """The GIF's fixed palette (k, 3) uint8: the drawing colours, their blends with white
+    (antialiasing, transparency) and a grey ramp (obstacles, text). A fixed palette keeps
+    each robot's colour exact in every frame."""
+    from matplotlib.colors import to_rgb
+
+    base = [UAV_COLOR, *UGV_COLORS, TREE_COLOR, SAFETY_COLOR, "tab:blue", "tab:red"]
+    cols = []
+    for c in base:
+        rgb = np.asarray(to_rgb(c))
+        for w in (0.0, 0.25, 0.5, 0.75):
+            cols.append((1 - w) * rgb + w)
+        cols.append(0.6 * rgb)
+    cols += [np.full(3, g) for g in np.linspace(0.0, 1.0, 48)]
+    return np.unique(np.round(255 * np.asarray(cols)).astype(np.uint8), axis=0)
+
+
 def _write_gif(out: Path, frames: Iterator[np.ndarray], fps: float) -> None:
     from PIL import Image
 
-    it = iter(frames)
-    first = Image.fromarray(next(it))
-    pal = first.quantize(colors=64, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    colours = gif_palette()
+    pal = Image.new("P", (1, 1))
+    pal.putpalette(colours.ravel().tolist() + [0] * (3 * (256 - len(colours))))
 
-    def rest() -> Iterator[Any]:
-        for f in it:
+    def quantized() -> Iterator[Any]:
+        for f in frames:
             yield Image.fromarray(f).quantize(palette=pal, dither=Image.Dither.NONE)
 
-    pal.save(
+    it = quantized()
+    first = next(it)
+    first.save(
         out,
         save_all=True,
-        append_images=rest(),
+        append_images=it,
         duration=int(round(1000.0 / fps)),
         loop=0,
         optimize=False,

@@ -78,21 +78,28 @@ def draw_world(ax, scenario: Any) -> None:
     ax.set_ylabel("y (m)")
 
 
-def tree_to_show(snaps: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The snapshot a final top view shows: the last one whose tree reaches the last goal.
+def tree_to_show(
+    snaps: list[dict[str, Any]], final_stage: int | None = None
+) -> dict[str, Any] | None:
+    """The snapshot a final top view shows.
 
-    The very last snapshot (the mission complete) is a tree pruned to the few nodes inside
-    the goal; the moment the tree first reached the last stage's goal shows the tree that
-    found the route. Without such a snapshot: the largest tree of the last stage.
+    The very last snapshot (mission complete) is a tree pruned to the few nodes inside the
+    goal. Shown instead: the moment the tree first reached the goal of the mission's last
+    stage (``final_stage``, the index of the last stage), the tree that found the route;
+    when the run never got there, the largest tree of the last stage it was in.
     """
     if not snaps:
         return None
-    last_stage = max(int(s["stage"]) for s in snaps)
-    reach = [s for s in snaps if str(s["label"]).startswith("tree reaches goal")]
-    reach = [s for s in reach if int(s["stage"]) == last_stage] or reach
-    if reach:
-        return reach[-1]
-    same = [s for s in snaps if int(s["stage"]) == last_stage]
+    if final_stage is not None:
+        reach = [
+            s
+            for s in snaps
+            if int(s["stage"]) == final_stage and str(s["label"]).startswith("tree reaches goal")
+        ]
+        if reach:
+            return reach[-1]
+    last = max(int(s["stage"]) for s in snaps)
+    same = [s for s in snaps if int(s["stage"]) == last]
     return max(same, key=lambda s: len(s["centres"]))
 
 

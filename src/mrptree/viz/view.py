@@ -65,7 +65,13 @@ def _edges(snap: dict[str, Any] | None, max_edges: int) -> tuple[np.ndarray, np.
 def _boxes(scenario: Any) -> dict[str, Any]:
     """All obstacles as one triangle mesh (12 triangles a box), grey shaded by height."""
     sz = scenario.workspace.size_m[2]
-    xs, ys, zs, ii, jj, kk, cols = [], [], [], [], [], [], []
+    xs: list[float] = []
+    ys: list[float] = []
+    zs: list[float] = []
+    ii: list[int] = []
+    jj: list[int] = []
+    kk: list[int] = []
+    cols: list[str] = []
     tri = [
         (0, 1, 3),
         (0, 3, 2),
@@ -355,9 +361,9 @@ def build_figure(
                 2,
             )
         )
-    for tr, (style, col) in zip(first, styles, strict=True):
+    for tr, (style, subplot) in zip(first, styles, strict=True):
         tr.update(**style)
-        fig.add_trace(tr, row=1, col=col)
+        fig.add_trace(tr, row=1, col=subplot)
     dyn_idx = list(range(n_static, len(fig.data)))
     ticks = frame_ticks(t, step_s)
     frames = [
