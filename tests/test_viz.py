@@ -304,7 +304,7 @@ def test_export_mcap_round_trip(short_run, tmp_path):
 
     out = tmp_path / "run.mcap"
     _invoke("export", short_run, "--format", "mcap", "--out", out)
-    sc, log, snaps = _load(short_run)
+    _sc, log, snaps = _load(short_run)
     t_ns = np.round((log["t"] - log["t"][0]) * 1e9).astype(np.int64)
     T, S = len(log["t"]), len(snaps)
     names = ["uav0", "ugv0", "ugv1", "ugv2", "ugv3"]

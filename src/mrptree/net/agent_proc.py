@@ -304,17 +304,11 @@ def read_snapshots(path: str | Path) -> list[dict[str, Any]]:
         p = p / SNAP_NAME
     snaps = []
     for rec in _records(p):
-        snaps.append(
-            {
-                "tick": int(rec["tick"]),
-                "t_s": float(rec["t_s"]),
-                "label": str(rec["label"]),
-                "stage": int(rec["stage"]),
-                "centres": _arr_from(rec["centres"]),
-                "parents": _arr_from(rec["parents"]),
-                "path": _arr_from(rec["path"]),
-            }
-        )
+        snaps.append({
+            "tick": int(rec["tick"]), "t_s": float(rec["t_s"]), "label": str(rec["label"]),
+            "stage": int(rec["stage"]), "centres": _arr_from(rec["centres"]),
+            "parents": _arr_from(rec["parents"]), "path": _arr_from(rec["path"]),
+        })
     return snaps
 
 
@@ -466,30 +460,15 @@ def run_agent(
     ppid0 = os.getppid()
     old_term = None
     if install_signal_handlers and threading.current_thread() is threading.main_thread():
-
         def _on_term(signum: int, frame: Any) -> None:
             raise KeyboardInterrupt(f"signal {signum}")
 
         old_term = signal.signal(signal.SIGTERM, _on_term)
 
-    R = _Run(
-        tick=-1,
-        complete=False,
-        reason="interrupted",
-        exit_code=EXIT_INTERRUPTED,
-        published=0,
-        message_bytes=0,
-        state_published=0,
-        state_bytes=0,
-        state_dropped=0,
-        fp_mismatches=0,
-        overruns=0,
-        recovered=0,
-        events=[],
-        published_tick=-1,
-        last_state=None,
-        last_fields=None,
-    )
+    R = _Run(tick=-1, complete=False, reason="interrupted", exit_code=EXIT_INTERRUPTED,
+             published=0, message_bytes=0, state_published=0, state_bytes=0, state_dropped=0,
+             fp_mismatches=0, overruns=0, recovered=0, events=[], published_tick=-1,
+             last_state=None, last_fields=None)
     peers = _Peers([i for i in range(n0) if i != robot_id])
     guard = MessageGuard(team_id, key, team0.state_sizes, robot_id)
     agent: Agent | None = None
@@ -527,9 +506,8 @@ def run_agent(
                 if m.tick > peers.last_heard.get(rid, -1):
                     peers.last_heard[rid] = m.tick
                     peers.arrival[rid] = time.monotonic()
-                if cur_tick <= m.tick <= max(
-                    cur_tick, 0
-                ) + MAX_PENDING_TICKS and rid not in peers.pending.get(m.tick, {}):
+                if cur_tick <= m.tick <= max(cur_tick, 0) + MAX_PENDING_TICKS and \
+                        rid not in peers.pending.get(m.tick, {}):
                     peers.pending.setdefault(m.tick, {})[rid] = m
             return rid
         if m.kind == "bye":
@@ -579,16 +557,8 @@ def run_agent(
                 tick = R.published_tick if tick is None else tick
                 state = R.last_state if state is None else state
                 k, fp = agent.k, agent.committed_fp
-            msg = TeamMessage(
-                team_id=team_id,
-                robot_id=robot_id,
-                tick=tick,
-                k=k,
-                state=state,
-                fingerprint=fp,
-                send_time=time.time(),
-                kind=kind,
-            )
+            msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=tick, k=k, state=state,
+                              fingerprint=fp, send_time=time.time(), kind=kind)
             data = encode(msg, key)
             stats = getattr(transport, "stats", None)
             lost0 = stats.get("dropped", 0) if isinstance(stats, dict) else 0
@@ -617,9 +587,8 @@ def run_agent(
             except Exception:  # transport closed underneath: stop quietly
                 return
 
-    alive_thread = threading.Thread(
-        target=alive_loop, name=f"mrptree-alive-{robot_id}", daemon=True
-    )
+    alive_thread = threading.Thread(target=alive_loop, name=f"mrptree-alive-{robot_id}",
+                                    daemon=True)
 
     last_tick_rec: dict[str, Any] | None = None
     try:
@@ -640,28 +609,15 @@ def run_agent(
         goal_c = np.asarray(last.goal.center_m)
         goal_r = float(last.goal.radius_m)
         nx = team0.nx(own_t0)
-        logw.write(
-            {
-                "type": "header",
-                "robot_id": robot_id,
-                "name": sc.robots[robot_id].name,
-                "team_index": own_t0,
-                "order": list(team0.order),
-                "scenario": sc.name,
-                "seed": int(sc.seed),
-                "nx": nx,
-                "substeps": substeps,
-                "cycle_s": cycle_s,
-                "mode": "lockstep" if lockstep else "realtime",
-                "peer_timeout_s": peer_timeout_s,
-                "dead_after_ticks": D,
-                "max_ticks": max_ticks,
-                "pid": os.getpid(),
-                "wall": time.time(),
-                "keyed": key is not None,
-                "initial_fp": int(agent.committed_fp),
-            }
-        )
+        logw.write({
+            "type": "header", "robot_id": robot_id, "name": sc.robots[robot_id].name,
+            "team_index": own_t0, "order": list(team0.order), "scenario": sc.name,
+            "seed": int(sc.seed), "nx": nx, "substeps": substeps, "cycle_s": cycle_s,
+            "mode": "lockstep" if lockstep else "realtime", "peer_timeout_s": peer_timeout_s,
+            "dead_after_ticks": D, "max_ticks": max_ticks, "pid": os.getpid(),
+            "wall": time.time(), "keyed": key is not None,
+            "initial_fp": int(agent.committed_fp),
+        })
         is_lead = team0.order[0] == robot_id
 
         def snap(tick: int, label: str) -> None:
@@ -676,17 +632,9 @@ def run_agent(
             best = tree.best_node()
             path = tree.path_to(best) if best >= 0 else []
             pth = tree.C[path].copy() if path else np.zeros((0, tree.dim))
-            snapw.write(
-                {
-                    "tick": int(tick),
-                    "t_s": tick * cycle_s,
-                    "label": label,
-                    "stage": int(agent.stage_index),
-                    "centres": _arr_rec(s["centres"]),
-                    "parents": _arr_rec(s["parents"]),
-                    "path": _arr_rec(pth),
-                }
-            )
+            snapw.write({"tick": int(tick), "t_s": tick * cycle_s, "label": label,
+                         "stage": int(agent.stage_index), "centres": _arr_rec(s["centres"]),
+                         "parents": _arr_rec(s["parents"]), "path": _arr_rec(pth)})
 
         # -- handshake ------------------------------------------------------------------
         from mrptree.net.zenoh_transport import handshake
@@ -697,42 +645,23 @@ def run_agent(
 
         def heartbeat() -> bytes:
             check_stop()
-            msg = TeamMessage(
-                team_id=team_id,
-                robot_id=robot_id,
-                tick=-1,
-                k=agent.k,
-                state=meas0,
-                fingerprint=agent.committed_fp,
-                send_time=ready_wall,
-                kind="heartbeat",
-            )
+            msg = TeamMessage(team_id=team_id, robot_id=robot_id, tick=-1, k=agent.k,
+                              state=meas0, fingerprint=agent.committed_fp, send_time=ready_wall,
+                              kind="heartbeat")
             return encode(msg, key)
 
         try:
-            handshake(
-                transport,
-                heartbeat,
-                lambda raw: ingest(raw, -1),
-                set(peers.live),
-                period_s=handshake_period_s,
-                timeout_s=handshake_timeout_s,
-            )
+            handshake(transport, heartbeat, lambda raw: ingest(raw, -1), set(peers.live),
+                      period_s=handshake_period_s, timeout_s=handshake_timeout_s)
         except TimeoutError as e:
             event(-1, f"handshake failed: {e}")
             raise _Stop("handshake_timeout") from None
-        event(
-            -1,
-            f"handshake done in {time.perf_counter() - t_hs:.2f} s, heard "
-            f"{sorted(peers.ready) or sorted(peers.last_heard)}",
-        )
+        event(-1, f"handshake done in {time.perf_counter() - t_hs:.2f} s, heard "
+                  f"{sorted(peers.ready) or sorted(peers.last_heard)}")
         bad = {p: f for p, f in peers.initial_fp.items() if f != agent.committed_fp}
         if bad:
-            event(
-                -1,
-                f"configuration mismatch: initial tree fingerprint of peers {sorted(bad)} "
-                f"differs from ours ({agent.committed_fp:016x}): another scenario or seed?",
-            )
+            event(-1, f"configuration mismatch: initial tree fingerprint of peers {sorted(bad)} "
+                      f"differs from ours ({agent.committed_fp:016x}): another scenario or seed?")
             raise _Stop("config_mismatch")
         if is_lead:
             snap(0, "initial configuration")
@@ -806,11 +735,8 @@ def run_agent(
                     R.fp_mismatches += 1
                     agent.request_resync(tick)
             # -- the agreed removal rule --
-            dead = sorted(
-                p
-                for p in peers.live
-                if p not in peers.finished and tick - peers.last_heard.get(p, -1) > D
-            )
+            dead = sorted(p for p in peers.live if p not in peers.finished
+                          and tick - peers.last_heard.get(p, -1) > D)
             ks = [m.k for _p, m in sorted(received.items())]
             if dead:
                 pred = _predictions(agent)
@@ -828,11 +754,8 @@ def run_agent(
                 for p in dead:
                     peers.live.discard(p)
                     peers.removed[p] = tick
-                    event(
-                        tick,
-                        f"peer {p} declared dead at tick {tick} "
-                        f"(last heard at tick {peers.last_heard.get(p, -1)})",
-                    )
+                    event(tick, f"peer {p} declared dead at tick {tick} "
+                                f"(last heard at tick {peers.last_heard.get(p, -1)})")
                 ks = []  # every survivor expanded the same samples in the reset
             ids = agent.ids
             team_meas: list[np.ndarray | None] = [None] * len(ids)
@@ -845,11 +768,8 @@ def run_agent(
             if realtime and realtime_budget == "time":
                 t_exp = t_start + realtime_expand_frac * cycle_s
                 done = 0
-                while (
-                    not agent.arrived
-                    and done < max(realtime_max_samples, realtime_chunk)
-                    and (done == 0 or time.monotonic() < t_exp)
-                ):
+                while not agent.arrived and done < max(realtime_max_samples, realtime_chunk) and (
+                        done == 0 or time.monotonic() < t_exp):
                     agent.expand(realtime_chunk)
                     done += realtime_chunk
             cyc_ms = 1e3 * (time.perf_counter() - c0)
@@ -870,40 +790,24 @@ def run_agent(
                         snapped.add(lbl)
                         snap(tick, lbl)
             last_stage = res.stage
-            pred_rec = {int(ids[j]): _f64(p) for j, p in enumerate(res.prediction) if p is not None}
+            pred_rec = {int(ids[j]): _f64(p) for j, p in enumerate(res.prediction)
+                        if p is not None}
             rec = {
-                "type": "tick",
-                "tick": tick,
-                "wall": time.time(),
-                "true": _f64(true[own_t0]),
-                "meas": _f64(own_meas),
-                "ref": _f64(own_ref),
-                "k_team": int(res.k_team),
-                "k": int(agent.k),
-                "fp": int(agent.fp_history.get(tick, agent.committed_fp)),
-                "stage": int(res.stage),
-                "safety": bool(res.safety),
-                "arrived": bool(res.arrived),
-                "tree_nodes": int(agent.tree.n_alive),
-                "ids": [int(i) for i in ids],
-                "pred": pred_rec,
-                "received": sorted(int(p) for p in received),
-                "missing": [int(p) for p in missing],
-                "cycle_ms": cyc_ms,
-                "complete": complete,
-                "events": [*res.events, *R.events],
-                "rejected": dict(guard.rejected),
-                "late": peers.late,
+                "type": "tick", "tick": tick, "wall": time.time(), "true": _f64(true[own_t0]),
+                "meas": _f64(own_meas), "ref": _f64(own_ref), "k_team": int(res.k_team),
+                "k": int(agent.k), "fp": int(agent.fp_history.get(tick, agent.committed_fp)),
+                "stage": int(res.stage), "safety": bool(res.safety), "arrived": bool(res.arrived),
+                "tree_nodes": int(agent.tree.n_alive), "ids": [int(i) for i in ids],
+                "pred": pred_rec, "received": sorted(int(p) for p in received),
+                "missing": [int(p) for p in missing], "cycle_ms": cyc_ms,
+                "complete": complete, "events": [*res.events, *R.events],
+                "rejected": dict(guard.rejected), "late": peers.late,
                 "dropped": int(getattr(transport, "stats", {}).get("dropped", 0)),
-                "published": R.published,
-                "message_bytes": R.message_bytes,
-                "state_published": R.state_published,
-                "state_bytes": R.state_bytes,
-                "state_dropped": R.state_dropped,
-                "fp_mismatches": R.fp_mismatches,
+                "published": R.published, "message_bytes": R.message_bytes,
+                "state_published": R.state_published, "state_bytes": R.state_bytes,
+                "state_dropped": R.state_dropped, "fp_mismatches": R.fp_mismatches,
                 "resyncs": int(agent.resyncs),
-                "safety_count": int(agent.safety_count),
-                "overruns": R.overruns,
+                "safety_count": int(agent.safety_count), "overruns": R.overruns,
                 "recovered": R.recovered,
             }
             R.events = []
@@ -943,22 +847,16 @@ def run_agent(
         normal = R.reason in ("complete", "max_duration", "peer_end")
         try:
             if normal and agent is not None and R.reason != "peer_end":
-                st = (
-                    np.frombuffer(last_tick_rec["meas"], "<f8")
-                    if last_tick_rec
-                    else np.zeros(team0.nx(own_t0))
-                )
+                st = np.frombuffer(last_tick_rec["meas"], "<f8") if last_tick_rec else \
+                    np.zeros(team0.nx(own_t0))
                 for _ in range(BYE_REPEATS):
                     publish("bye", max(R.tick, 0), st)
                     time.sleep(0.02)
             if normal:
                 pause = linger_s
                 if pause is None:
-                    pause = (
-                        float(getattr(transport, "delay_s", 0.0))
-                        + float(getattr(transport, "jitter_s", 0.0))
-                        + 0.1
-                    )
+                    pause = float(getattr(transport, "delay_s", 0.0)) + float(
+                        getattr(transport, "jitter_s", 0.0)) + 0.1
                 time.sleep(max(0.0, pause))
         except Exception as e:  # never mask the outcome because the network is gone
             _log.debug("bye failed: %s", e)
@@ -972,17 +870,10 @@ def run_agent(
                 path = tree.path_to(best) if best >= 0 else []
                 pth = tree.C[path].copy() if path else np.zeros((0, tree.dim))
                 lt = last_tick_rec["tick"] if last_tick_rec else 0
-                snapw.write(
-                    {
-                        "tick": int(lt),
-                        "t_s": lt * cycle_s,
-                        "label": "mission complete" if R.complete else "end of run",
-                        "stage": int(agent.stage_index),
-                        "centres": _arr_rec(s_["centres"]),
-                        "parents": _arr_rec(s_["parents"]),
-                        "path": _arr_rec(pth),
-                    }
-                )
+                snapw.write({"tick": int(lt), "t_s": lt * cycle_s,
+                             "label": "mission complete" if R.complete else "end of run",
+                             "stage": int(agent.stage_index), "centres": _arr_rec(s_["centres"]),
+                             "parents": _arr_rec(s_["parents"]), "path": _arr_rec(pth)})
             except Exception as e:  # pragma: no cover
                 _log.debug("final snapshot failed: %s", e)
         if R.reason == "handshake_timeout":
@@ -1003,62 +894,38 @@ def run_agent(
         except Exception as e:  # pragma: no cover
             _log.debug("transport close failed: %s", e)
         end_rec: dict[str, Any] = {
-            "type": "end",
-            "reason": R.reason,
-            "exit_code": R.exit_code,
-            "wall": time.time(),
+            "type": "end", "reason": R.reason, "exit_code": R.exit_code, "wall": time.time(),
             "last_tick": int(last_tick_rec["tick"]) if last_tick_rec else -1,
-            "complete": bool(R.complete),
-            "transport": tstats,
-            "inner_transport": istats,
-            "rejected": dict(guard.rejected),
-            "accepted": int(guard.accepted),
-            "late": peers.late,
-            "from_removed": peers.from_removed,
-            "heartbeats": peers.heartbeats,
-            "overflow_future": peers.overflow,
-            "published": R.published,
-            "message_bytes": R.message_bytes,
-            "state_published": R.state_published,
-            "state_bytes": R.state_bytes,
-            "state_dropped": R.state_dropped,
-            "recovered": R.recovered,
-            "fp_mismatches": R.fp_mismatches,
-            "overruns": R.overruns,
+            "complete": bool(R.complete), "transport": tstats, "inner_transport": istats,
+            "rejected": dict(guard.rejected), "accepted": int(guard.accepted),
+            "late": peers.late, "from_removed": peers.from_removed,
+            "heartbeats": peers.heartbeats, "overflow_future": peers.overflow,
+            "published": R.published, "message_bytes": R.message_bytes,
+            "state_published": R.state_published, "state_bytes": R.state_bytes,
+            "state_dropped": R.state_dropped, "recovered": R.recovered,
+            "fp_mismatches": R.fp_mismatches, "overruns": R.overruns,
             "dead": {str(k): v for k, v in peers.removed.items()},
             "finished_peers": {str(k): v for k, v in peers.finished.items()},
             "events": R.events,
         }
         if agent is not None:
-            end_rec.update(
-                {
-                    "fp": int(agent.committed_fp),
-                    "k": int(agent.k),
-                    "ids": list(agent.ids),
-                    "stage_reached": {str(k): int(v) for k, v in agent.stage_reached.items()},
-                    "tree_reached": {str(k): int(v) for k, v in agent.tree_reached.items()},
-                    "safety_count": int(agent.safety_count),
-                    "resyncs": int(agent.resyncs),
-                    "tree_nodes": int(agent.tree.n_alive),
-                    "alpha": float(agent.alpha),
-                    "agent_events": [[int(t), str(e)] for t, e in agent.events],
-                }
-            )
+            end_rec.update({
+                "fp": int(agent.committed_fp), "k": int(agent.k), "ids": list(agent.ids),
+                "stage_reached": {str(k): int(v) for k, v in agent.stage_reached.items()},
+                "tree_reached": {str(k): int(v) for k, v in agent.tree_reached.items()},
+                "safety_count": int(agent.safety_count), "resyncs": int(agent.resyncs),
+                "tree_nodes": int(agent.tree.n_alive), "alpha": float(agent.alpha),
+                "agent_events": [[int(t), str(e)] for t, e in agent.events],
+            })
         try:
             logw.write(end_rec)
         finally:
             logw.close()
             if snapw is not None:
                 snapw.close()
-    return AgentOutcome(
-        robot_id=robot_id,
-        reason=R.reason,
-        last_tick=end_rec["last_tick"],
-        complete=R.complete,
-        exit_code=R.exit_code,
-        log_path=logw.path,
-        dead=dict(peers.removed),
-    )
+    return AgentOutcome(robot_id=robot_id, reason=R.reason, last_tick=end_rec["last_tick"],
+                        complete=R.complete, exit_code=R.exit_code, log_path=logw.path,
+                        dead=dict(peers.removed))
 
 
 def is_lead_final(agent: Agent, robot_id: int) -> bool:
@@ -1095,13 +962,8 @@ def make_transport(
     from mrptree.comm.transport import FaultyTransport
     from mrptree.net.zenoh_transport import ZenohTransport
 
-    zt = ZenohTransport(
-        team_key_expr(scenario_name),
-        robot_id,
-        listen=listen,
-        connect=connect,
-        multicast_scouting=multicast_scouting,
-    )
+    zt = ZenohTransport(team_key_expr(scenario_name), robot_id, listen=listen, connect=connect,
+                        multicast_scouting=multicast_scouting)
     if reliable:
         _use_blocking_publisher(zt)
     if loss > 0 or delay_s > 0 or jitter_s > 0:
@@ -1122,8 +984,7 @@ def _use_blocking_publisher(zt: Any) -> None:
     if old is None or session is None:  # pragma: no cover - a recorder, or another transport
         return
     pub = session.declare_publisher(
-        zt.publish_key, congestion_control=zenoh.CongestionControl.BLOCK, express=True
-    )
+        zt.publish_key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
     zt._publisher = pub
     old.undeclare()
 

@@ -80,12 +80,8 @@ class LaunchError(MrptreeError, RuntimeError):
     agents' exit codes by robot id.
     """
 
-    def __init__(
-        self,
-        message: str,
-        summary: dict[str, Any] | None = None,
-        exit_codes: dict[int, int | None] | None = None,
-    ) -> None:
+    def __init__(self, message: str, summary: dict[str, Any] | None = None,
+                 exit_codes: dict[int, int | None] | None = None) -> None:
         super().__init__(message)
         self.summary = summary
         self.exit_codes = exit_codes or {}
@@ -117,10 +113,8 @@ def parse_kill(spec: str, scenario: Scenario) -> tuple[int, float]:
         try:
             rid = int(who)
         except ValueError:
-            raise ValueError(
-                f"--kill {spec!r}: no robot {who!r} (ids 0..{len(scenario.robots) - 1}"
-                f" or names {', '.join(names)})"
-            ) from None
+            raise ValueError(f"--kill {spec!r}: no robot {who!r} (ids 0..{len(scenario.robots) - 1}"
+                             f" or names {', '.join(names)})") from None
     if not 0 <= rid < len(scenario.robots):
         raise ValueError(f"--kill {spec!r}: robot id must be in 0..{len(scenario.robots) - 1}")
     try:
@@ -255,12 +249,8 @@ def launch(
         kills[rid] = (float(sec), round(float(sec) / cycle_s))
     if timeout_s is None:
         per_tick = (peer_timeout_s if lockstep else cycle_s) + delay_s + 0.25
-        timeout_s = (
-            handshake_timeout_s
-            + 60.0
-            + max_ticks * min(per_tick, 1.0 + delay_s)
-            + (dead_after_s / cycle_s + 2) * peer_timeout_s * len(kills)
-        )
+        timeout_s = handshake_timeout_s + 60.0 + max_ticks * min(per_tick, 1.0 + delay_s) + \
+            (dead_after_s / cycle_s + 2) * peer_timeout_s * len(kills)
     team_key = _resolve_key(key)
     rt_budget = realtime_budget or ("time" if n <= (os.cpu_count() or 1) else "samples")
     if rt_budget not in ("time", "samples"):
@@ -276,7 +266,8 @@ def launch(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scen_path = out / "scenario.json"
-    scen_path.write_text(json.dumps(sc.model_dump(mode="json"), indent=1) + "\n", encoding="utf-8")
+    scen_path.write_text(json.dumps(sc.model_dump(mode="json"), indent=1) + "\n",
+                         encoding="utf-8")
     eps = [f"tcp/127.0.0.1:{p}" for p in ports]
     env = dict(os.environ)
     env.pop(KEY_ENV, None)
@@ -289,7 +280,6 @@ def launch(
     interrupted: list[int] = []
     old_handlers: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
-
         def _on_signal(signum: int, frame: Any) -> None:
             interrupted.append(signum)
 
@@ -309,49 +299,24 @@ def launch(
     recorder = None
     t_wall = time.perf_counter()
     try:
-        recorder = ZenohTransport(
-            team_key_expr(sc.name), None, listen=["tcp/127.0.0.1:0"], connect=eps
-        )
+        recorder = ZenohTransport(team_key_expr(sc.name), None, listen=["tcp/127.0.0.1:0"],
+                                  connect=eps)
         for rid in range(n):
             rdir = out / f"robot{rid}"
             rdir.mkdir(parents=True, exist_ok=True)
-            cmd = [
-                python,
-                "-m",
-                "mrptree.net.agent_proc",
-                str(scen_path),
-                "--robot",
-                str(rid),
-                "--transport",
-                "zenoh",
-                "--lockstep" if lockstep else "--realtime",
-                "--listen",
-                eps[rid],
-            ]
+            cmd = [python, "-m", "mrptree.net.agent_proc", str(scen_path), "--robot", str(rid),
+                   "--transport", "zenoh", "--lockstep" if lockstep else "--realtime",
+                   "--listen", eps[rid]]
             for j in range(n):
                 if j != rid:
                     cmd += ["--connect", eps[j]]
-            cmd += [
-                "--out",
-                str(rdir),
-                "--seed",
-                str(sc.seed),
-                "--peer-timeout",
-                repr(float(peer_timeout_s)),
-                "--dead-after",
-                repr(float(dead_after_s)),
-                "--max-duration",
-                repr(max_ticks * cycle_s),
-                "--handshake-timeout",
-                repr(float(handshake_timeout_s)),
-                "--loss",
-                repr(float(loss)),
-                "--delay",
-                repr(float(delay_ms)),
-                "--fault-seed",
-                str(fault_seed_for(sc.seed, rid)),
-                "--exit-with-parent",
-            ]
+            cmd += ["--out", str(rdir), "--seed", str(sc.seed),
+                    "--peer-timeout", repr(float(peer_timeout_s)),
+                    "--dead-after", repr(float(dead_after_s)),
+                    "--max-duration", repr(max_ticks * cycle_s),
+                    "--handshake-timeout", repr(float(handshake_timeout_s)),
+                    "--loss", repr(float(loss)), "--delay", repr(float(delay_ms)),
+                    "--fault-seed", str(fault_seed_for(sc.seed, rid)), "--exit-with-parent"]
             if team_key is None:
                 cmd += ["--no-key"]
             if alpha is not None:
@@ -360,14 +325,9 @@ def launch(
                 cmd += ["--realtime-budget", rt_budget]
             cmd += list(extra_args)
             logs[rid] = open(rdir / "agent.log", "wb")
-            procs[rid] = subprocess.Popen(
-                cmd,
-                stdin=subprocess.DEVNULL,
-                stdout=logs[rid],
-                stderr=subprocess.STDOUT,
-                env=env,
-                start_new_session=True,
-            )
+            procs[rid] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=logs[rid],
+                                          stderr=subprocess.STDOUT, env=env,
+                                          start_new_session=True)
         t0 = time.monotonic()
         last_progress = 0.0
         while True:
@@ -391,14 +351,9 @@ def launch(
                 p = procs[rid]
                 if rid not in killed and latest[rid] >= ktick and p.poll() is None:
                     p.kill()
-                    killed[rid] = {
-                        "robot": rid,
-                        "name": sc.robots[rid].name,
-                        "at_s": sec,
-                        "at_tick": ktick,
-                        "last_tick_seen": latest[rid],
-                        "wall_s": round(time.monotonic() - t0, 3),
-                    }
+                    killed[rid] = {"robot": rid, "name": sc.robots[rid].name, "at_s": sec,
+                                   "at_tick": ktick, "last_tick_seen": latest[rid],
+                                   "wall_s": round(time.monotonic() - t0, 3)}
             for rid, p in procs.items():
                 if rid in exit_codes:
                     continue
@@ -408,21 +363,17 @@ def launch(
                 exit_codes[rid] = rc
                 if rid in killed or rc == 0:
                     continue
-                failure = (
-                    f"agent robot {rid} ({sc.robots[rid].name}) exited with code {rc}; "
-                    f"its log {out / f'robot{rid}' / 'agent.log'} ends with:\n"
-                    f"{_tail(out / f'robot{rid}' / 'agent.log')}"
-                )
+                failure = (f"agent robot {rid} ({sc.robots[rid].name}) exited with code {rc}; "
+                           f"its log {out / f'robot{rid}' / 'agent.log'} ends with:\n"
+                           f"{_tail(out / f'robot{rid}' / 'agent.log')}")
             if failure:
                 break
             if len(exit_codes) == n:
                 break
             if time.monotonic() - t0 > timeout_s:
-                failure = (
-                    f"launch timed out after {timeout_s:.0f} s; highest ticks seen "
-                    f"{latest}; agents still running: "
-                    f"{sorted(set(procs) - set(exit_codes))}"
-                )
+                failure = (f"launch timed out after {timeout_s:.0f} s; highest ticks seen "
+                           f"{latest}; agents still running: "
+                           f"{sorted(set(procs) - set(exit_codes))}")
                 break
             if progress is not None and time.monotonic() - last_progress > 0.05:
                 last_progress = time.monotonic()
@@ -454,40 +405,22 @@ def launch(
     wall = time.perf_counter() - t_wall
 
     extra = {
-        "transport": transport,
-        "mode": "lockstep" if lockstep else "realtime",
-        "processes": len(procs),
-        "loss": loss,
-        "realtime_budget": None if lockstep else rt_budget,
-        "delay_ms": delay_ms,
-        "peer_timeout_s": peer_timeout_s,
-        "dead_after_s": dead_after_s,
-        "authenticated": team_key is not None,
-        "endpoints": eps,
-        "kills": [
-            killed.get(
-                rid,
-                {
-                    "robot": rid,
-                    "name": sc.robots[rid].name,
-                    "at_s": sec,
-                    "at_tick": kt,
-                    "not_killed": "process had ended",
-                },
-            )
-            for rid, (sec, kt) in sorted(kills.items())
-        ],
+        "transport": transport, "mode": "lockstep" if lockstep else "realtime",
+        "processes": len(procs), "loss": loss,
+        "realtime_budget": None if lockstep else rt_budget, "delay_ms": delay_ms,
+        "peer_timeout_s": peer_timeout_s, "dead_after_s": dead_after_s,
+        "authenticated": team_key is not None, "endpoints": eps,
+        "kills": [killed.get(rid, {"robot": rid, "name": sc.robots[rid].name, "at_s": sec,
+                                   "at_tick": kt, "not_killed": "process had ended"})
+                  for rid, (sec, kt) in sorted(kills.items())],
         "exit_codes": {str(k): v for k, v in sorted(exit_codes.items())},
         "recorder": {
-            "messages": dict(rec_counts),
-            "rejected": dict(rec_rejected),
+            "messages": dict(rec_counts), "rejected": dict(rec_rejected),
             "highest_tick": {str(k): v for k, v in latest.items()},
-            "mean_latency_ms": {
-                str(k): round(1e3 * float(np.mean(v)), 3) for k, v in lat.items() if v
-            },
-            "max_latency_ms": {
-                str(k): round(1e3 * float(np.max(v)), 3) for k, v in lat.items() if v
-            },
+            "mean_latency_ms": {str(k): round(1e3 * float(np.mean(v)), 3)
+                                for k, v in lat.items() if v},
+            "max_latency_ms": {str(k): round(1e3 * float(np.max(v)), 3)
+                               for k, v in lat.items() if v},
             "bye_ticks": {str(k): v for k, v in sorted(byes.items())},
         },
     }
@@ -508,9 +441,8 @@ def launch(
     if failure:
         raise LaunchError(failure, summary, exit_codes)
     if summary is None:
-        raise LaunchError(
-            f"could not merge the agents' logs in {out}: {merge_error}", None, exit_codes
-        )
+        raise LaunchError(f"could not merge the agents' logs in {out}: {merge_error}", None,
+                          exit_codes)
     return summary
 
 
@@ -549,20 +481,13 @@ def merge_logs(
 
     log = {
         "t": np.arange(T) * cycle_s,
-        "true_uav": nan(T, nA, 12),
-        "true_ugv": nan(T, nG, 5),
-        "meas_uav": nan(T, nA, 12),
-        "meas_ugv": nan(T, nG, 5),
-        "ref_uav": nan(T, nA, 4),
-        "ref_ugv": nan(T, nG, 3),
-        "pred_uav": nan(T, nA, 12),
-        "pred_ugv": nan(T, nG, 5),
-        "stage": np.zeros(T, dtype=np.int64),
-        "safety": np.zeros(T, dtype=bool),
-        "tree_nodes": np.zeros(T, dtype=np.int64),
-        "k_team": np.zeros(T, dtype=np.int64),
-        "cycle_ms": np.zeros(T),
-        "fingerprint": np.zeros((T, n), dtype=np.uint64),
+        "true_uav": nan(T, nA, 12), "true_ugv": nan(T, nG, 5),
+        "meas_uav": nan(T, nA, 12), "meas_ugv": nan(T, nG, 5),
+        "ref_uav": nan(T, nA, 4), "ref_ugv": nan(T, nG, 3),
+        "pred_uav": nan(T, nA, 12), "pred_ugv": nan(T, nG, 5),
+        "stage": np.zeros(T, dtype=np.int64), "safety": np.zeros(T, dtype=bool),
+        "tree_nodes": np.zeros(T, dtype=np.int64), "k_team": np.zeros(T, dtype=np.int64),
+        "cycle_ms": np.zeros(T), "fingerprint": np.zeros((T, n), dtype=np.uint64),
         "alive": np.zeros((T, n), dtype=bool),
     }
     log["t"] = np.array([tk * cycle_s for tk in range(T)])  # as MissionRunner computes it
@@ -680,13 +605,11 @@ def merge_logs(
     for i, st in enumerate(sc.mission.stages):
         reached = (lead_end or {}).get("stage_reached", {}).get(str(i))
         tr = (lead_end or {}).get("tree_reached", {}).get(str(i))
-        stages.append(
-            {
-                "name": st.name,
-                "tree_reached_at_s": None if tr is None else round(tr * cycle_s, 3),
-                "reached_at_s": None if reached is None else round(reached * cycle_s, 3),
-            }
-        )
+        stages.append({
+            "name": st.name,
+            "tree_reached_at_s": None if tr is None else round(tr * cycle_s, 3),
+            "reached_at_s": None if reached is None else round(reached * cycle_s, 3),
+        })
 
     def last_rec(rid: int) -> dict[str, Any] | None:
         return L[rid]["ticks"][-1] if L[rid]["ticks"] else None
@@ -706,24 +629,16 @@ def merge_logs(
         if e is not None:
             dr_all = int(e.get("transport", {}).get("dropped", dr_all))
         dr = int(src.get("state_dropped", 0))
-        own = int((e or {}).get("inner_transport", {}).get("own", 0)) or int(
-            (e or {}).get("transport", {}).get("own", 0)
-        )
+        own = int((e or {}).get("inner_transport", {}).get("own", 0)) or \
+            int((e or {}).get("transport", {}).get("own", 0))
         pr = {
-            "name": sc.robots[rid].name,
-            "team_index": tix[rid],
-            "ticks": len(L[rid]["ticks"]),
-            "last_tick": None if lr is None else int(lr["tick"]),
-            "ended": None if e is None else e.get("reason"),
-            "killed": rid in killed,
+            "name": sc.robots[rid].name, "team_index": tix[rid],
+            "ticks": len(L[rid]["ticks"]), "last_tick": None if lr is None else int(lr["tick"]),
+            "ended": None if e is None else e.get("reason"), "killed": rid in killed,
             "published": int(src.get("state_published", 0)),
-            "dropped": dr,
-            "publishes_dropped": dr_all,
-            "rejected": rej,
+            "dropped": dr, "publishes_dropped": dr_all, "rejected": rej,
             "rejected_total": int(sum(rej.values())),
-            "own_key_dropped": own,
-            "late": int(src.get("late", 0)),
-            "missing": missing,
+            "own_key_dropped": own, "late": int(src.get("late", 0)), "missing": missing,
             "recovered": int(src.get("recovered", 0)),
             "fingerprint_mismatches": int(src.get("fp_mismatches", 0)),
             "resyncs": int(src.get("resyncs", 0)),
@@ -741,9 +656,8 @@ def merge_logs(
     dead: dict[int, dict[str, Any]] = {}
     for rid in range(n):
         for vid, tk in per_robot[str(rid)]["declared_dead"].items():
-            d = dead.setdefault(
-                int(vid), {"robot": int(vid), "name": sc.robots[int(vid)].name, "declared_by": {}}
-            )
+            d = dead.setdefault(int(vid), {"robot": int(vid), "name": sc.robots[int(vid)].name,
+                                           "declared_by": {}})
             d["declared_by"][str(rid)] = int(tk)
     for d in dead.values():
         ticks = set(d["declared_by"].values())
@@ -773,9 +687,8 @@ def merge_logs(
         "min_separation_uav_m": None if math.isinf(sepA) else round(sepA, 4),
         "min_separation_ugv_m": None if math.isinf(sepG) else round(sepG, 4),
         "mean_prediction_error_m": round(float(np.mean(pred_err)), 5) if pred_err else None,
-        "mean_prediction_error_true_m": round(float(np.mean(pred_err_true)), 5)
-        if pred_err_true
-        else None,
+        "mean_prediction_error_true_m":
+            round(float(np.mean(pred_err_true)), 5) if pred_err_true else None,
         "mean_tracking_error_m": round(float(np.mean(track_err)), 5) if track_err else None,
         "safety_actions": None if lead_end is None else int(lead_end.get("safety_count", 0)),
         "tree_nodes": None if lead_end is None else int(lead_end.get("tree_nodes", 0)),
@@ -791,8 +704,7 @@ def merge_logs(
         "fingerprint_mismatches": int(mism),
         "resyncs": int(resyncs),
         "agents_agree": len(final_fps) == 1,
-        "tree_fingerprint": None
-        if lead_end is None or "fp" not in lead_end
+        "tree_fingerprint": None if lead_end is None or "fp" not in lead_end
         else f"{int(lead_end['fp']):016x}",
         "fingerprint_disagreement_ticks": int(disagree),
         "control_steps": int(steps),
