@@ -98,6 +98,7 @@ def simulate(
 
     res = run_scripted(sc, seed=seed)
     js, npz = save_run(out, res["summary"], res["log"], res["snapshots"])
+    write_scenario(out, sc)
     s = res["summary"]
     png = top_view(
         sc,
