@@ -39,6 +39,7 @@ def test_white_noise_has_configured_std_without_filter():
         filter_time_constant_s=0.0,
         position_walk_std_m=0.0,
         velocity_walk_std_m_s=0.0,
+        walk_model="ou",
         wind_m_s=(0.0, 0.0, 0.0),
     )
     att, rate, _ = _record(noise, 120.0)
@@ -52,6 +53,7 @@ def test_filter_reduces_white_noise_as_first_order_low_pass():
         NOISE_PROFILES["paper"],
         position_walk_std_m=0.0,
         velocity_walk_std_m_s=0.0,
+        walk_model="ou",
         wind_m_s=(0.0, 0.0, 0.0),
     )
     att, _, _ = _record(noise, 120.0)

@@ -79,6 +79,15 @@ class Timing(_Strict):
         return int(round(self.cycle_s / self.control_dt_s))
 
 
+_WALK_OFF: dict[str, Any] = dict(
+    walk_model="ou",
+    position_walk_rate_m_sqrt_s=0.0,
+    velocity_walk_rate_m_s_sqrt_s=0.0,
+    position_walk_bound_m=0.0,
+    velocity_walk_bound_m_s=0.0,
+    common_mode_fraction=0.0,
+)
+
 NOISE_PROFILES: dict[str, dict[str, Any]] = {
     "none": dict(
         attitude_std_rad=0.0,
@@ -88,8 +97,14 @@ NOISE_PROFILES: dict[str, dict[str, Any]] = {
         walk_time_constant_s=20.0,
         filter_time_constant_s=0.0,
         wind_m_s=(0.0, 0.0, 0.0),
+        **_WALK_OFF,
     ),
-    # paper Sec. 5.4: Gaussian attitude/rate noise, ~5 m random walk, 5 m/s wind along X
+    # paper Sec. 5.4: Gaussian attitude/rate noise N(0, 0.07) rad and N(0, 0.28) rad/s,
+    # position and velocity corrupted by "random-walk signals with about 5 meters of
+    # uncertainty", a linear smoothing filter, a 5 m/s wind along X. What the paper does
+    # not give and this profile ASSUMES (see PAPER_ASSUMPTIONS): the growth rates, that
+    # "about 5 m" is the bound of the position walk, the whole velocity walk (0.5 m/s
+    # bound, 0.05 m/s/sqrt(s) rate), and the filter's 0.05 s time constant.
     "paper": dict(
         attitude_std_rad=0.07,
         rate_std_rad_s=0.28,
@@ -98,6 +113,12 @@ NOISE_PROFILES: dict[str, dict[str, Any]] = {
         walk_time_constant_s=20.0,
         filter_time_constant_s=0.05,
         wind_m_s=(5.0, 0.0, 0.0),
+        walk_model="random-walk",
+        position_walk_rate_m_sqrt_s=0.5,
+        velocity_walk_rate_m_s_sqrt_s=0.05,
+        position_walk_bound_m=5.0,
+        velocity_walk_bound_m_s=0.5,
+        common_mode_fraction=0.0,
     ),
     # paper's IMU noise and wind, with an RTK-GPS-class position error
     "default": dict(
@@ -108,20 +129,53 @@ NOISE_PROFILES: dict[str, dict[str, Any]] = {
         walk_time_constant_s=20.0,
         filter_time_constant_s=0.05,
         wind_m_s=(5.0, 0.0, 0.0),
+        **_WALK_OFF,
     ),
 }
 
+PAPER_ASSUMPTIONS: dict[str, str] = {
+    "walk_model": "paper: 'random-walk signals'; taken as a walk from zero (not OU)",
+    "position_walk_bound_m": "ASSUMED: 'about 5 meters of uncertainty' read as a 5 m bound",
+    "position_walk_rate_m_sqrt_s": "ASSUMED: 0.5 m/sqrt(s), i.e. std 5 m after 100 s",
+    "velocity_walk_bound_m_s": "ASSUMED: 0.5 m/s; the paper gives no velocity number",
+    "velocity_walk_rate_m_s_sqrt_s": "ASSUMED: 0.05 m/s/sqrt(s) (bound after ~100 s)",
+    "velocity_walk_std_m_s": "ASSUMED: 0.5 m/s (used by walk_model 'ou' only)",
+    "position_walk_std_m": "5 m, used by walk_model 'ou' only",
+    "walk_time_constant_s": "ASSUMED: 20 s (walk_model 'ou' only)",
+    "filter_time_constant_s": "ASSUMED: 0.05 s; the paper names 'linear filters' only",
+    "common_mode_fraction": "paper: no correlated noise among robots (0)",
+}
+"""Every number of the ``paper`` profile that Sec. 5.4 does not state, and why."""
+
 
 class Noise(_Strict):
-    """Sensor noise and wind. ``profile`` sets every level; the other fields override it."""
+    """Sensor noise and wind. ``profile`` sets every level; the other fields override it.
+
+    The ``paper`` profile's assumed numbers are listed in :data:`PAPER_ASSUMPTIONS`.
+    """
 
     profile: Literal["none", "default", "paper"] = "default"
     attitude_std_rad: NonNegFloat | None = None
     rate_std_rad_s: NonNegFloat | None = None
+    walk_model: Literal["ou", "random-walk"] | None = None
+    """Position/velocity error model: ``ou`` (Ornstein-Uhlenbeck, stationary from the
+    start; ``none``/``default``) or ``random-walk`` (from zero, growing; ``paper``)."""
     position_walk_std_m: NonNegFloat | None = None
-    """Stationary std of the Ornstein-Uhlenbeck position error."""
+    """``ou``: stationary std of the position error (per axis)."""
     velocity_walk_std_m_s: NonNegFloat | None = None
+    """``ou``: stationary std of the velocity error (per axis)."""
     walk_time_constant_s: PosFloat | None = None
+    """``ou``: correlation time of the walks."""
+    position_walk_rate_m_sqrt_s: NonNegFloat | None = None
+    """``random-walk``: growth rate; the position error's std per axis is rate * sqrt(t)."""
+    velocity_walk_rate_m_s_sqrt_s: NonNegFloat | None = None
+    """``random-walk``: growth rate of the velocity error (m/s per sqrt(s))."""
+    position_walk_bound_m: NonNegFloat | None = None
+    """``random-walk``: largest length of the position error vector (0 = unbounded)."""
+    velocity_walk_bound_m_s: NonNegFloat | None = None
+    """``random-walk``: largest length of the velocity error vector (0 = unbounded)."""
+    common_mode_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    """Share of the position error variance common to every robot (0 = independent)."""
     filter_time_constant_s: NonNegFloat | None = None
     """First-order smoothing filter on measurements (0 = no filter)."""
     wind_m_s: Vec3 | None = None
@@ -164,6 +218,10 @@ class Planner(_Strict):
     """Best path minimises cost-to-go + weight * (time along the path * formation speed)."""
     lazy_check_s: NonNegFloat = 1.0
     """How far ahead the lazy check propagates the measured team along the path."""
+    margin_z: NonNegFloat = 2.0
+    """Margins sized from uncertainty: obstacle margin + z * sigma_i, pair margin +
+    z * sqrt(sigma_i^2 + sigma_j^2) (sigma: ``position_sigma_m``; 0 everywhere = the fixed
+    margins)."""
     reset_from: Literal["measured", "predicted"] = "measured"
     """State a safety reset roots the new tree at: the broadcast measurements, or the
     plan's prediction (always inside the margins; the correction h then closes the gap)."""
@@ -178,6 +236,10 @@ class Constraints(_Strict):
     """Planning adds this to rho; violations are counted on true states against rho."""
     pairs: Literal["same-type", "all"] = "same-type"
     """``all`` also constrains UAV-UGV pairs (horizontal distance)."""
+    uav_position_sigma_m: NonNegFloat = 0.0
+    """Declared position-error std of every UAV (per axis; 0 = margins not sized)."""
+    ugv_position_sigma_m: NonNegFloat = 0.0
+    """Declared position-error std of every UGV (a robot's ``position_sigma_m`` wins)."""
 
 
 class Group(_Strict):
@@ -204,6 +266,8 @@ class Robot(_Strict):
     start: tuple[float, float] | tuple[float, float, float]
     yaw_rad: float = 0.0
     samples_per_cycle: Annotated[int, Field(ge=1)] | None = None
+    position_sigma_m: NonNegFloat | None = None
+    """This robot's declared position-error std (default: its type's, in constraints)."""
     model: dict[str, Any] = Field(default_factory=dict)
     controller: dict[str, Any] = Field(default_factory=dict)
 
@@ -377,6 +441,14 @@ class Scenario(_Strict):
         names = {f.name for f in dc_fields(cls_)}
         return cls_(**{k: v for k, v in r.controller.items() if k in names})
 
+    def position_sigma(self, i: int) -> float:
+        """Declared position-error std of scenario robot ``i`` (m; 0 = not sized)."""
+        r = self.robots[i]
+        if r.position_sigma_m is not None:
+            return float(r.position_sigma_m)
+        c = self.constraints
+        return float(c.uav_position_sigma_m if r.type == "uav" else c.ugv_position_sigma_m)
+
     def rho(self, kind: str) -> float:
         return self.constraints.uav_rho_m if kind == "uav" else self.constraints.ugv_rho_m
 
@@ -396,13 +468,23 @@ class Scenario(_Strict):
             f"{self.name}: {n_uav} UAV(s) + {n_ugv} UGV(s) in a {sx:g} x {sy:g} x {sz:g} m "
             f"workspace with {len(self.workspace.obstacles)} obstacles\n"
             f"  mission: {stages}\n"
-            f"  noise: {self.noise.profile} (position walk {noise['position_walk_std_m']} m, "
+            f"  noise: {self.noise.profile} ({noise['walk_model']} position walk "
+            f"{_walk_text(noise)}, "
             f"wind {list(noise['wind_m_s'])} m/s); cycle {self.timing.cycle_s} s, "
             f"control step {self.timing.control_dt_s} s; seed {self.seed}\n"
             f"  planner: {self.planner.samples_per_cycle} samples/cycle, horizon "
             f"{self.planner.horizon_s} s, alpha {self.planner.alpha}, "
             f"sampler {self.planner.sampler}"
         )
+
+
+def _walk_text(noise: dict[str, Any]) -> str:
+    if noise["walk_model"] == "random-walk":
+        b = noise["position_walk_bound_m"]
+        return f"{noise['position_walk_rate_m_sqrt_s']} m/sqrt(s)" + (
+            f" bounded at {b} m" if b > 0 else ""
+        )
+    return f"{noise['position_walk_std_m']} m"
 
 
 def _finite_number(v: Any) -> bool:

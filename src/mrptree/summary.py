@@ -66,6 +66,9 @@ class SafetyCounts:
     min_sep_uav_m: float
     min_sep_ugv_m: float
     control_steps: int
+    measured_obstacle_steps: int | None = None
+    """The same counts on the measured states (None where they were not observed)."""
+    measured_inter_robot_steps: int | None = None
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,9 @@ class RunSummary:
     wall_time_s: float | None
     collision_unit: str = COLLISION_UNIT
     launch: LaunchSection | None = None
+    collisions_measured: Collisions | None = None
+    """Contacts and G violations counted on the *measured* states (what the paper could
+    see); ``collisions`` (true states) is the safety measure. None where not observed."""
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON layout of ``summary.json``."""
@@ -293,4 +299,12 @@ def build_summary(
         mean_expand_ms=_mean(expand, 3),
         wall_time_s=None if wall_s is None else round(wall_s, 3),
         launch=launch,
+        collisions_measured=(
+            None
+            if safety.measured_obstacle_steps is None or safety.measured_inter_robot_steps is None
+            else Collisions(
+                obstacle=int(safety.measured_obstacle_steps),
+                inter_robot=int(safety.measured_inter_robot_steps),
+            )
+        ),
     )

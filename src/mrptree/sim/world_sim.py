@@ -6,9 +6,24 @@ air-relative velocity), and a new measurement is formed:
 
 * attitude and angular-rate noise: white Gaussian, ``attitude_std_rad`` and
   ``rate_std_rad_s`` (UGVs: on yaw and yaw rate);
-* position and velocity errors: Ornstein-Uhlenbeck random walks (bounded drift) with
-  stationary std ``position_walk_std_m`` / ``velocity_walk_std_m_s`` and time constant
-  ``walk_time_constant_s``;
+* position and velocity errors, one of two models (``walk_model``):
+
+  - ``"ou"``: Ornstein-Uhlenbeck walks (bounded drift) with stationary std
+    ``position_walk_std_m`` / ``velocity_walk_std_m_s`` and time constant
+    ``walk_time_constant_s``; they start drawn from the stationary distribution;
+  - ``"random-walk"`` (the paper's wording, Sec. 5.4): errors that start at zero and
+    grow as a random walk, ``e <- e + rate * sqrt(dt) * N(0, 1)`` per axis each control
+    step (so ``Var e(t) = rate^2 t``), with growth rates ``position_walk_rate_m_sqrt_s``
+    / ``velocity_walk_rate_m_s_sqrt_s``; when a bound (``position_walk_bound_m`` /
+    ``velocity_walk_bound_m_s``, 0 = none) is set, an error vector longer than the bound
+    is scaled back onto it (``|e| <= bound`` always);
+
+  optionally (``common_mode_fraction`` f in [0, 1], 0 = off) a part of the position error
+  is common to every robot (nearby GNSS receivers err alike): each robot's error is
+  ``sqrt(1 - f) e_own + sqrt(f) e_common``, ``e_common`` one walk of the same model drawn
+  from its own generator (robot key :data:`COMMON_KEY`), so the per-robot variance is
+  unchanged and the error *between* two robots has ``1 - f`` of the independent
+  variance (UGVs take its x, y);
 * a first-order linear smoothing filter with time constant ``filter_time_constant_s``
   (0: no filter) on every measured variable (angles filtered on the circle).
 
@@ -33,6 +48,9 @@ from mrptree.world import min_pair_distance, point_free2, point_free3, sweep_vio
 
 PURPOSES = {"position": 1, "velocity": 2, "attitude": 3, "rate": 4}
 BLOCK = 250
+COMMON_KEY = 2**31
+"""Robot key of the generator of the common-mode error (no robot has this id)."""
+WALK_MODELS = ("ou", "random-walk")
 
 
 @njit(cache=True)
@@ -84,7 +102,10 @@ class SafetyMonitor:
     """Contacts and G violations on true states, counted per control step.
 
     One instance per run: :class:`WorldSim` feeds it every control step; the launcher feeds
-    it the robots' logged true states (only the robots alive at that step).
+    it the robots' logged true states (only the robots alive at that step). The same
+    counts on the *measured* states (what a team that only sees its sensors, like the
+    paper's, would count) come from :meth:`observe_measured`; they are reported beside the
+    true-state counts, never instead of them.
     """
 
     def __init__(self, team: Team) -> None:
@@ -100,6 +121,9 @@ class SafetyMonitor:
         self.min_sep_uav = math.inf
         self.min_sep_ugv = math.inf
         self.control_steps = 0
+        self.measured_obstacle_steps = 0
+        self.measured_inter_robot_steps = 0
+        self.measured_steps = 0
 
     def set_extra_obstacles(self, boxes: np.ndarray) -> None:
         extra = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
@@ -126,14 +150,52 @@ class SafetyMonitor:
         self.min_sep_ugv = min(self.min_sep_ugv, float(dg))
         self.control_steps += 1
 
+    def _count(self, xA, xG, radA, radG) -> tuple[int, int, float, float]:
+        hits, viol, da, dg = collisions(
+            np.ascontiguousarray(xA, dtype=np.float64),
+            np.ascontiguousarray(xG, dtype=np.float64),
+            np.ascontiguousarray(radA, dtype=np.float64),
+            np.ascontiguousarray(radG, dtype=np.float64),
+            self._b3,
+            self._b2,
+            self._size,
+            self._rho[0],
+            self._rho[1],
+        )
+        return int(hits), int(viol), float(da), float(dg)
+
+    def observe_measured(
+        self, mA: np.ndarray, mG: np.ndarray, radA: np.ndarray, radG: np.ndarray
+    ) -> None:
+        """One control step on the measured states (same bodies, same rho)."""
+        hits, viol, _, _ = self._count(mA, mG, radA, radG)
+        self.measured_obstacle_steps += int(hits > 0)
+        self.measured_inter_robot_steps += int(viol > 0)
+        self.measured_steps += 1
+
     def counts(self) -> SafetyCounts:
+        measured = self.measured_steps > 0
         return SafetyCounts(
             obstacle_steps=self.obstacle_steps,
             inter_robot_steps=self.inter_robot_steps,
             min_sep_uav_m=self.min_sep_uav,
             min_sep_ugv_m=self.min_sep_ugv,
             control_steps=self.control_steps,
+            measured_obstacle_steps=self.measured_obstacle_steps if measured else None,
+            measured_inter_robot_steps=self.measured_inter_robot_steps if measured else None,
         )
+
+
+def _bound(e: np.ndarray, bound: float, vector: bool = True) -> np.ndarray:
+    """Scale every error vector (last axis; with ``vector`` False every scalar) longer
+    than ``bound`` back onto it; ``bound`` <= 0: unbounded."""
+    if bound <= 0.0:
+        return e
+    if not vector:  # one scalar per robot (UGV speed)
+        return np.clip(e, -bound, bound)
+    norm = np.linalg.norm(e, axis=-1, keepdims=True)
+    scale = np.where(norm > bound, bound / np.maximum(norm, 1e-300), 1.0)
+    return e * scale
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -157,12 +219,19 @@ class WorldSim:
         tau = noise["filter_time_constant_s"]
         self.beta = self.dt / (tau + self.dt) if tau > 0 else 1.0
         self.a_walk = math.exp(-self.dt / noise["walk_time_constant_s"])
+        self.walk_model = str(noise.get("walk_model", "ou"))
+        if self.walk_model not in WALK_MODELS:
+            raise ValueError(f"walk_model {self.walk_model!r}; allowed: {list(WALK_MODELS)}")
+        self.common = float(noise.get("common_mode_fraction", 0.0))
         self.seed = int(seed)
         self._gens = {
             (t, p): np.random.default_rng([self.seed, int(team.order[t]), code])
             for t in range(team.n)
             for p, code in PURPOSES.items()
         }
+        # the common-mode walk has its own generator; it draws nothing when it is off
+        self._gen_common = np.random.default_rng([self.seed, COMMON_KEY, PURPOSES["position"]])
+        self.e_common = np.zeros(3)
         self._blk = BLOCK
         self._draw_block()
         self.eA_p = np.zeros((nA, 3))
@@ -210,29 +279,64 @@ class WorldSim:
 
     def _init_walks(self) -> None:
         nzA, nzG = self._take()
+        if self.walk_model == "random-walk":
+            return  # the paper's walks start at zero (the row drawn above is unused)
         sp = self.noise["position_walk_std_m"]
         sv = self.noise["velocity_walk_std_m_s"]
         self.eA_p = sp * nzA["position"]
         self.eA_v = sv * nzA["velocity"]
         self.eG_p = sp * nzG["position"]
         self.eG_v = sv * nzG["velocity"][:, 0]
+        if self.common > 0.0:
+            self.e_common = sp * self._gen_common.standard_normal(3)
+
+    def _step_walks(self, nzA: dict, nzG: dict) -> None:
+        n = self.noise
+        if self.walk_model == "ou":
+            a = self.a_walk
+            s = math.sqrt(max(1.0 - a * a, 0.0))
+            self.eA_p = a * self.eA_p + s * n["position_walk_std_m"] * nzA["position"]
+            self.eA_v = a * self.eA_v + s * n["velocity_walk_std_m_s"] * nzA["velocity"]
+            self.eG_p = a * self.eG_p + s * n["position_walk_std_m"] * nzG["position"]
+            self.eG_v = a * self.eG_v + s * n["velocity_walk_std_m_s"] * nzG["velocity"][:, 0]
+            if self.common > 0.0:
+                w = s * n["position_walk_std_m"] * self._gen_common.standard_normal(3)
+                self.e_common = a * self.e_common + w
+            return
+        sq = math.sqrt(self.dt)
+        rp = n.get("position_walk_rate_m_sqrt_s", 0.0) * sq
+        rv = n.get("velocity_walk_rate_m_s_sqrt_s", 0.0) * sq
+        bp = n.get("position_walk_bound_m", 0.0)
+        bv = n.get("velocity_walk_bound_m_s", 0.0)
+        self.eA_p = _bound(self.eA_p + rp * nzA["position"], bp)
+        self.eA_v = _bound(self.eA_v + rv * nzA["velocity"], bv)
+        self.eG_p = _bound(self.eG_p + rp * nzG["position"], bp)
+        self.eG_v = _bound(self.eG_v + rv * nzG["velocity"][:, 0], bv, vector=False)
+        if self.common > 0.0:
+            w = rp * self._gen_common.standard_normal(3)
+            self.e_common = _bound(self.e_common + w, bp)
+
+    def position_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The walks' position errors (UAVs (nA, 3), UGVs (nG, 2)), common mode included."""
+        if self.common <= 0.0:
+            return self.eA_p, self.eG_p
+        f = self.common
+        own = math.sqrt(1.0 - f)
+        com = math.sqrt(f)
+        return own * self.eA_p + com * self.e_common, own * self.eG_p + com * self.e_common[:2]
 
     def _raw(self) -> tuple[np.ndarray, np.ndarray]:
         nzA, nzG = self._take()
         n = self.noise
-        a = self.a_walk
-        s = math.sqrt(max(1.0 - a * a, 0.0))
-        self.eA_p = a * self.eA_p + s * n["position_walk_std_m"] * nzA["position"]
-        self.eA_v = a * self.eA_v + s * n["velocity_walk_std_m_s"] * nzA["velocity"]
-        self.eG_p = a * self.eG_p + s * n["position_walk_std_m"] * nzG["position"]
-        self.eG_v = a * self.eG_v + s * n["velocity_walk_std_m_s"] * nzG["velocity"][:, 0]
+        self._step_walks(nzA, nzG)
+        epA, epG = self.position_errors()
         rA = self.xA.copy()
-        rA[:, 0:3] += self.eA_p
+        rA[:, 0:3] += epA
         rA[:, 3:6] += self.eA_v
         rA[:, 6:9] += n["attitude_std_rad"] * nzA["attitude"]
         rA[:, 9:12] += n["rate_std_rad_s"] * nzA["rate"]
         rG = self.xG.copy()
-        rG[:, 0:2] += self.eG_p
+        rG[:, 0:2] += epG
         rG[:, 2] += self.eG_v
         rG[:, 3] += n["attitude_std_rad"] * nzG["attitude"][:, 0]
         rG[:, 4] += n["rate_std_rad_s"] * nzG["rate"][:, 0]
@@ -289,3 +393,4 @@ class WorldSim:
             )
             self._filter()
             self.safety.observe(self.xA, self.xG, self._radA, self._radG)
+            self.safety.observe_measured(self.mA, self.mG, self._radA, self._radG)
