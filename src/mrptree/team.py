@@ -101,14 +101,41 @@ class Team:
     def world(self):
         return self.scenario.world()
 
+    @cached_property
+    def position_sigmas(self) -> np.ndarray:
+        """Declared position-error std of every robot, team order (the scenario's
+        ``position_sigma_m``; the same numbers in every agent)."""
+        return np.array([self.scenario.position_sigma(i) for i in self.order], dtype=np.float64)
+
+    def margins(
+        self, sigmas: np.ndarray | None = None, margin: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle margin of every robot (team order) and pair margin of every pair (n, n):
+        ``base + z * sigma_i`` and ``pair_margin_m + z * sqrt(sigma_i^2 + sigma_j^2)``
+        (what :meth:`kernel_tuple` puts in ``tm``; sigmas default to the declared ones)."""
+        sc = self.scenario
+        z = float(sc.planner.margin_z)
+        s = self.position_sigmas if sigmas is None else np.asarray(sigmas, dtype=np.float64)
+        base = float(sc.constraints.obstacle_margin_m if margin is None else margin)
+        pm = float(sc.constraints.pair_margin_m)
+        return base + z * s, pm + z * np.sqrt(s[:, None] ** 2 + s[None, :] ** 2)
+
     def kernel_tuple(
-        self, activeA: np.ndarray, activeG: np.ndarray, margin: float | None = None
+        self,
+        activeA: np.ndarray,
+        activeG: np.ndarray,
+        margin: float | None = None,
+        sigmas: np.ndarray | None = None,
     ) -> TeamKernel:
         """``tm`` for the kernels, restricted to active UAVs/UGVs (team-order indices).
 
         Planning inflates every robot's radius by the scenario's obstacle margin
         (``constraints.obstacle_margin_m``) and every rho by ``pair_margin_m``; true
-        collisions and G violations are counted on the body and on rho.
+        collisions and G violations are counted on the body and on rho. With position
+        sigmas (``sigmas``, team order, default the scenario's declared
+        ``position_sigma_m``; shared data, so every agent builds the same ``tm``) and
+        ``planner.margin_z`` = z, robot i's obstacle margin is ``margin + z * sigma_i`` and
+        a pair's rho grows by ``z * sqrt(sigma_i^2 + sigma_j^2)`` (see :meth:`margins`).
         """
         if margin is None:
             margin = self.scenario.constraints.obstacle_margin_m
@@ -119,15 +146,23 @@ class Team:
         t = sc.timing
         cn = sc.constraints
         pm = float(cn.pair_margin_m)
+        z = float(sc.planner.margin_z)
+        sig = self.position_sigmas if sigmas is None else np.asarray(sigmas, dtype=np.float64)
+        sig = sig.reshape(self.n)
+        sigA = sig[: self.nA][a]
+        sigG = sig[self.nA :][g]
+        sized = bool(z > 0.0 and (np.any(sigA > 0.0) or np.any(sigG > 0.0)))
+        mA = float(margin) + z * sigA if sized else np.full(a.shape[0], float(margin))
+        mG = float(margin) + z * sigG if sized else np.full(g.shape[0], float(margin))
         c = np.ascontiguousarray
         return TeamKernel(
             PA=c(PA[a]),
             KA=c(KA[a]),
             CA=c(CA[a]),
-            radA=c(radA[a] + margin),
+            radA=c(radA[a] + mA),
             PG=c(PG[g]),
             CG=c(CG[g]),
-            radG=c(radG[g] + margin),
+            radG=c(radG[g] + mG),
             boxes3=c(self.world.obstacles),
             boxes2=c(self.world.ground_obstacles),
             size=c(self.world.size),
@@ -140,6 +175,12 @@ class Team:
             cycle=float(t.cycle_s),
             margin=float(margin),
             pair_margin=pm,
+            marginA=c(mA, dtype=np.float64),
+            marginG=c(mG, dtype=np.float64),
+            sigA=c(sigA, dtype=np.float64),
+            sigG=c(sigG, dtype=np.float64),
+            z=z,
+            sized=sized,
         )
 
     # -- states ---------------------------------------------------------------------------

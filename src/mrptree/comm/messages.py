@@ -11,8 +11,14 @@ Frame layout (all multi-byte numbers inside the msgpack body)::
 ``body`` is a msgpack array whose first element is the protocol version::
 
     [version, team_id, robot_id, tick, k, kind, fingerprint, send_time, state]
+    [version, team_id, robot_id, tick, k, kind, fingerprint, send_time, state, sigma]
 
 ``state`` is a msgpack ``bin`` holding the float64 little-endian state vector (8 bytes per entry).
+The optional tenth element ``sigma`` is the sender's position-error std in metres (a float,
+finite, in ``[0, MAX_POSITION_SIGMA_M]``), what the planners size their margins with; a message
+without it (``position_sigma_m`` None) is encoded with nine elements, byte for byte as before
+the field existed, and a nine-element frame decodes with ``position_sigma_m`` None (same
+protocol version: the field is an optional extension).
 
 Authentication policy is symmetric and strict: a receiver configured with a key accepts only
 frames flagged ``0x01`` whose tag verifies (a missing or wrong tag is rejected with reason
@@ -55,6 +61,7 @@ from mrptree.errors import MessageError
 __all__ = [
     "KINDS",
     "MAX_PAYLOAD_BYTES",
+    "MAX_POSITION_SIGMA_M",
     "MAX_STATE_DIM",
     "MAX_TEAM_ID_LEN",
     "MIN_KEY_BYTES",
@@ -73,6 +80,7 @@ MAX_TEAM_ID_LEN = 32
 MAX_ROBOTS = 65536
 MAX_STATE_DIM = 256
 MIN_KEY_BYTES = 16
+MAX_POSITION_SIGMA_M = 1000.0
 KINDS = frozenset({"state", "heartbeat", "bye"})
 
 #: Every reason :func:`decode` or :class:`MessageGuard` may report.
@@ -96,6 +104,7 @@ _FLAG_PLAIN = 0x00
 _FLAG_AUTH = 0x01
 _MAC_LEN = 32
 _N_FIELDS = 9
+_N_FIELDS_SIGMA = 10
 _UINT64_MAX = 2**64 - 1
 
 _log = logging.getLogger("mrptree.net")
@@ -157,6 +166,8 @@ class TeamMessage:
     fingerprint: int
     send_time: float
     kind: str = "state"
+    position_sigma_m: float | None = None
+    """The sender's position-error std (m), when it reports one (optional wire field)."""
 
     def __post_init__(self) -> None:
         fp = self.fingerprint
@@ -188,6 +199,16 @@ class TeamMessage:
         state.flags.writeable = False
         object.__setattr__(self, "state", state)
         object.__setattr__(self, "send_time", float(self.send_time))
+        sig = self.position_sigma_m
+        if sig is not None:
+            if isinstance(sig, bool) or not isinstance(sig, int | float | np.floating):
+                raise MessageError("malformed", "position_sigma_m must be a number")
+            sig = float(sig)
+            if not math.isfinite(sig):
+                raise MessageError("nonfinite", "position_sigma_m is not finite")
+            if not 0.0 <= sig <= MAX_POSITION_SIGMA_M:
+                raise MessageError("range", f"position_sigma_m outside [0, {MAX_POSITION_SIGMA_M}]")
+            object.__setattr__(self, "position_sigma_m", sig)
 
     def _key(self) -> tuple[Any, ...]:
         return (
@@ -199,6 +220,7 @@ class TeamMessage:
             self.fingerprint,
             self.send_time,
             self.state.tobytes(),
+            self.position_sigma_m,
         )
 
     def __eq__(self, other: object) -> bool:
@@ -229,20 +251,20 @@ def encode(msg: TeamMessage, key: bytes | None) -> bytes:
     :data:`MAX_PAYLOAD_BYTES`, or (``"key"``) for a key shorter than :data:`MIN_KEY_BYTES`.
     """
     key = _check_key(key)
-    body = msgpack.packb(
-        [
-            PROTOCOL_VERSION,
-            msg.team_id,
-            msg.robot_id,
-            msg.tick,
-            msg.k,
-            msg.kind,
-            msg.fingerprint,
-            float(msg.send_time),
-            np.ascontiguousarray(msg.state, dtype="<f8").tobytes(),
-        ],
-        use_bin_type=True,
-    )
+    fields: list[Any] = [
+        PROTOCOL_VERSION,
+        msg.team_id,
+        msg.robot_id,
+        msg.tick,
+        msg.k,
+        msg.kind,
+        msg.fingerprint,
+        float(msg.send_time),
+        np.ascontiguousarray(msg.state, dtype="<f8").tobytes(),
+    ]
+    if msg.position_sigma_m is not None:
+        fields.append(float(msg.position_sigma_m))
+    body = msgpack.packb(fields, use_bin_type=True)
     if key is None:
         frame = bytes((_FLAG_PLAIN,)) + body
     else:
@@ -300,9 +322,15 @@ def _decode(
     fields = _unpack(body)
     if fields[0] != PROTOCOL_VERSION:
         raise MessageError("version", f"protocol version {fields[0]}, expected {PROTOCOL_VERSION}")
-    if len(fields) != _N_FIELDS:
-        raise MessageError("malformed", f"{len(fields)} fields, expected {_N_FIELDS}")
-    _, m_team, robot_id, tick, k, kind, fingerprint, send_time, state_bin = fields
+    if len(fields) not in (_N_FIELDS, _N_FIELDS_SIGMA):
+        raise MessageError(
+            "malformed", f"{len(fields)} fields, expected {_N_FIELDS} or {_N_FIELDS_SIGMA}"
+        )
+    _, m_team, robot_id, tick, k, kind, fingerprint, send_time, state_bin = fields[:_N_FIELDS]
+    sigma = fields[_N_FIELDS] if len(fields) == _N_FIELDS_SIGMA else None
+    if sigma is not None and not isinstance(sigma, float):
+        # encode always writes a msgpack float; anything else is not this field
+        raise MessageError("malformed", "position_sigma_m must be a float")
     if m_team != team_id:
         raise MessageError("team", "message is for another team")
 
@@ -338,6 +366,7 @@ def _decode(
         fingerprint=fingerprint,
         send_time=float(send_time),
         kind=kind,
+        position_sigma_m=None if sigma is None else float(sigma),
     )
 
 

@@ -231,6 +231,8 @@ class _Publisher:
         self.team_id = team_id
         self.robot_id = robot_id
         self.key = key
+        self.position_sigma_m: float | None = None
+        """Declared position-error std sent with every message (None: not sent)."""
         self._lock = threading.Lock()
         self.last_fields: tuple[int, int, int, np.ndarray] | None = None
         """(tick, k, fingerprint, state) of the last state message."""
@@ -251,6 +253,7 @@ class _Publisher:
             fingerprint=fp,
             send_time=time.time(),
             kind=kind,
+            position_sigma_m=self.position_sigma_m,
         )
         data = encode(msg, self.key)
         lost0 = self._dropped()
@@ -388,6 +391,8 @@ class AgentProcess:
         )
         self.guard = MessageGuard(self.team_id, key, self.team0.state_sizes, robot_id)
         self.pub = _Publisher(transport, self.team_id, robot_id, key)
+        sig = sc.position_sigma(robot_id)
+        self.pub.position_sigma_m = sig if sig > 0.0 else None
         self.alive = _Liveness(self.pub, opts.alive_period_s, robot_id)
         self._agent: Agent | None = None
         self._core: TickCore | None = None

@@ -62,9 +62,22 @@ class TeamKernel(NamedTuple):
     cycle: float
     """Planner cycle Delta T (s)."""
     margin: float
-    """Obstacle margin included in the planning radii (m)."""
+    """Base obstacle margin (m); robot i's is ``marginA[i]`` / ``marginG[i]``."""
     pair_margin: float
-    """Pair margin included in the rho fields (m)."""
+    """Base pair margin included in the rho fields (m)."""
+    marginA: np.ndarray
+    """UAV obstacle margins, base + z * sigma_i, included in ``radA`` (nA,)."""
+    marginG: np.ndarray
+    """UGV obstacle margins included in ``radG`` (nG,)."""
+    sigA: np.ndarray
+    """UAV declared position-error stds (nA,; zeros = margins not sized)."""
+    sigG: np.ndarray
+    """UGV declared position-error stds (nG,)."""
+    z: float
+    """Margin sizing factor: a pair's rho grows by z * sqrt(sigma_i^2 + sigma_j^2)."""
+    sized: bool
+    """Whether any margin is sized (z > 0 and some sigma > 0); False: the fixed-margin
+    code paths, bit for bit those of before the sizing."""
 
     def with_obstacles(self, boxes3: np.ndarray, boxes2: np.ndarray) -> TeamKernel:
         """The same team with other obstacle boxes (C-contiguous copies)."""

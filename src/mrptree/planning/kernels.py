@@ -8,7 +8,9 @@ bit-identical across runs and processes: every robot computes the same tree.
 The kernels take named records (:mod:`mrptree.planning.kdata`): the team ``tm``
 (:class:`~mrptree.planning.kdata.TeamKernel`: packed robot parameters, obstacles,
 workspace, and the named constants ``rho_uav``, ``rho_ugv``, ``rho_cross`` (including the
-pair margin), ``pairs_all``, ``dt``, ``substeps``, ``cycle``, ``margin``, ``pair_margin``),
+pair margin), ``pairs_all``, ``dt``, ``substeps``, ``cycle``, ``margin``, ``pair_margin``,
+and the per-robot margins sized from uncertainty ``marginA``/``marginG``, ``sigA``/``sigG``,
+``z``, ``sized``),
 a stage's formation ``fk`` (:class:`~mrptree.planning.kdata.FormationKernel`) and the
 expansion's work arrays ``buf`` (:class:`~mrptree.planning.kdata.SegmentBuffers`).
 The team state is flat: UAV states (nA x 12) then UGV states (nG x 5).
@@ -72,12 +74,75 @@ def _pair_min(pos, rho, dims):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _pair_slack_sized(pos, sig, rho, z, dims):  # pragma: no cover - compiled
+    """Smallest ``d_ij - rho_ij`` over pairs closer than their own
+    ``rho_ij = rho + z * sqrt(sig_i^2 + sig_j^2)`` (inf when none): sort-and-sweep over x
+    with the largest rho_ij of the team."""
+    n = pos.shape[0]
+    if n < 2:
+        return np.inf
+    smax = 0.0
+    for i in range(n):
+        smax = max(smax, sig[i])
+    rmax = rho + z * math.sqrt(2.0 * smax * smax)
+    order = np.argsort(pos[:, 0], kind="mergesort")
+    best = np.inf
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = pos[j, 0] - pos[i, 0]
+            if dx >= rmax:
+                break
+            acc = dx * dx
+            for d in range(1, dims):
+                t = pos[j, d] - pos[i, d]
+                acc += t * t
+            rij = rho + z * math.sqrt(sig[i] * sig[i] + sig[j] * sig[j])
+            s = math.sqrt(acc) - rij
+            if s < 0.0 and s < best:
+                best = s
+    return best
+
+
+@njit(cache=True)
+def _cross_slack_sized(posA, posG, sigA, sigG, rho, z):  # pragma: no cover - compiled
+    """:func:`_pair_slack_sized` for UAV-UGV pairs (horizontal distance)."""
+    best = np.inf
+    for i in range(posA.shape[0]):
+        for j in range(posG.shape[0]):
+            dx = posA[i, 0] - posG[j, 0]
+            dy = posA[i, 1] - posG[j, 1]
+            rij = rho + z * math.sqrt(sigA[i] * sigA[i] + sigG[j] * sigG[j])
+            s = math.sqrt(dx * dx + dy * dy) - rij
+            if s < 0.0 and s < best:
+                best = s
+    return best
+
+
+@njit(cache=True)
+def _min_pair_sigma(sa, sb, same):  # pragma: no cover - compiled
+    """Smallest combined sqrt(s_i^2 + s_j^2) over the pairs of one kind (0 when none)."""
+    if same:
+        if sa.shape[0] < 2:
+            return 0.0
+        s = np.sort(sa)
+        return math.sqrt(s[0] * s[0] + s[1] * s[1])
+    if sa.shape[0] == 0 or sb.shape[0] == 0:
+        return 0.0
+    a = np.min(sa)
+    b = np.min(sb)
+    return math.sqrt(a * a + b * b)
+
+
+@njit(cache=True)
 def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
     """Constraint slacks of a team state, written into ``slack`` (nA + nG + 3,).
 
     ``slack[i]``: clearance of robot i minus its planning radius (body + margin);
     the last three: the smallest same-type (UAV, UGV) and cross pair distance minus
-    rho, for pairs closer than rho (inf when every pair is farther than rho).
+    rho, for pairs closer than rho (inf when every pair is farther than rho). With sized
+    margins (``tm.sized``) each pair has its own rho (:func:`_pair_slack_sized`).
     """
     radA = tm.radA
     radG = tm.radG
@@ -93,6 +158,15 @@ def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
         posG[i, 0] = x[o]
         posG[i, 1] = x[o + 1]
         slack[nA + i] = clearance2(x[o], x[o + 1], tm.boxes2, tm.size) - radG[i]
+    if tm.sized:
+        slack[nA + nG] = _pair_slack_sized(posA, tm.sigA, tm.rho_uav, tm.z, 3)
+        slack[nA + nG + 1] = _pair_slack_sized(posG, tm.sigG, tm.rho_ugv, tm.z, 2)
+        slack[nA + nG + 2] = np.inf
+        if tm.pairs_all:
+            slack[nA + nG + 2] = _cross_slack_sized(
+                posA, posG, tm.sigA, tm.sigG, tm.rho_cross, tm.z
+            )
+        return slack
     slack[nA + nG] = _pair_min(posA, tm.rho_uav, 3) - tm.rho_uav
     slack[nA + nG + 1] = _pair_min(posG, tm.rho_ugv, 2) - tm.rho_ugv
     dmin = np.inf
@@ -148,11 +222,11 @@ def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compile
     posG = np.empty((nG, 2))
     cur = np.empty(nS)
     team_slack(x0, nA, nG, tm, posA, posG, cur)
-    margin = tm.margin
     pm = tm.pair_margin
     tol = RATCHET_TOLERANCE_M
     for i in range(nA + nG):
-        out[i] = _first_floor(cur[i], -margin + HARD_CLEARANCE_M, tol)
+        mi = tm.marginA[i] if i < nA else tm.marginG[i - nA]
+        out[i] = _first_floor(cur[i], -mi + HARD_CLEARANCE_M, tol)
     for q in range(3):
         if q == 0:
             rho = tm.rho_uav - pm
@@ -160,14 +234,25 @@ def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compile
             rho = tm.rho_ugv - pm
         else:
             rho = tm.rho_cross - pm
+        pq = pm
+        if tm.sized:
+            # one floor per kind of pair: the smallest sized margin among them (so no
+            # pair may go below HARD_PAIR_FRACTION * rho)
+            if q == 0:
+                pq = pm + tm.z * _min_pair_sigma(tm.sigA, tm.sigA, True)
+            elif q == 1:
+                pq = pm + tm.z * _min_pair_sigma(tm.sigG, tm.sigG, True)
+            else:
+                pq = pm + tm.z * _min_pair_sigma(tm.sigA, tm.sigG, False)
         out[nA + nG + q] = _first_floor(
-            cur[nA + nG + q], -pm - (1.0 - HARD_PAIR_FRACTION) * rho, tol
+            cur[nA + nG + q], -pq - (1.0 - HARD_PAIR_FRACTION) * rho, tol
         )
     rcur = np.empty(nA + nG)
     ref_slack(refA, refG, tm, rcur)
     for i in range(nA + nG):
         # references are virtual targets: their hard floor is the body radius
-        out[nS + i] = _first_floor(rcur[i], -margin, tol)
+        mi = tm.marginA[i] if i < nA else tm.marginG[i - nA]
+        out[nS + i] = _first_floor(rcur[i], -mi, tol)
 
 
 @njit(cache=True)

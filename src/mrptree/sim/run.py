@@ -95,6 +95,8 @@ class MissionRunner:
         self.seed = scenario.seed
         self.noise = noise or scenario.noise.resolved()
         self.cycle_s = scenario.timing.cycle_s
+        # each robot's declared position-error std travels in its messages (None: not sent)
+        self._sigma_field = [float(s) if s > 0.0 else None for s in self.team.position_sigmas]
         self.max_ticks = int(
             round((max_duration_s or scenario.timing.max_duration_s) / self.cycle_s)
         )
@@ -173,6 +175,7 @@ class MissionRunner:
                 state=meas[t],
                 fingerprint=agent.committed_fp,
                 send_time=now,
+                position_sigma_m=self._sigma_field[t],
             )
             data = encode(msg, self.key)
             self.messages += 1
