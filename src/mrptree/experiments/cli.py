@@ -6,6 +6,7 @@ studies (numpy, matplotlib, the simulator) load when the command runs.
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -18,6 +19,7 @@ class StudyName(str, Enum):
     figure5 = "figure5"
     timing = "timing"
     correction = "correction"
+    noise = "noise"
     all = "all"
 
 
@@ -46,9 +48,25 @@ def _sizes(text: str | None) -> list[int] | None:
     return sizes
 
 
+def _floats(text: str | None, hint: str, positive: bool) -> list[float] | None:
+    if not text:
+        return None
+    try:
+        vals = [float(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise typer.BadParameter(
+            "give numbers separated by commas, e.g. 0.05,0.25,0.5", param_hint=hint
+        ) from None
+    bad = [v for v in vals if not math.isfinite(v) or v < 0 or (positive and v == 0)]
+    if not vals or bad:
+        need = "positive" if positive else "non-negative"
+        raise typer.BadParameter(f"need {need} finite numbers", param_hint=hint)
+    return vals
+
+
 def experiment(
     name: Annotated[
-        StudyName, typer.Argument(help="study: figure4, figure5, timing, correction, all")
+        StudyName, typer.Argument(help="study: figure4, figure5, timing, correction, noise, all")
     ],
     out: Annotated[Path, typer.Option("--out", help="output directory (data, figures, report.md)")],
     trials: Annotated[
@@ -56,7 +74,7 @@ def experiment(
         typer.Option(
             min=1,
             help="trials (figure4/5: seeds, default 1; timing: per team size, default 40; "
-            "correction: pairs, default 200)",
+            "correction: pairs, default 200; noise: seeds per cell, default 10)",
         ),
     ] = None,
     jobs: Annotated[
@@ -103,8 +121,26 @@ def experiment(
     ] = None,
     scenario: Annotated[
         str | None,
-        typer.Option(help="figure4/figure5/correction: another scenario (bundled name or path)"),
+        typer.Option(
+            help="figure4/figure5/correction/noise: another scenario (bundled name or path)"
+        ),
     ] = None,
+    levels: Annotated[
+        str | None,
+        typer.Option(
+            help="noise: position-error levels in m, comma-separated (default 0.05,0.25,0.5,1,2,5)"
+        ),
+    ] = None,
+    alphas: Annotated[
+        str | None, typer.Option(help="noise: correction gains, comma-separated (default 0.1,0)")
+    ] = None,
+    margin_z: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="noise: margin sizing factor z (default: the scenario's)"),
+    ] = None,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="noise: one level, one seed, 3 s missions (CI)")
+    ] = False,
 ) -> None:
     """Run a study of the paper's Sec. 5.4 and write its data, figures and report.md.
 
@@ -130,6 +166,10 @@ def experiment(
         jobs=jobs,
         executor=executor.value,
         scenario=scenario,
+        levels=_floats(levels, "--levels", True),
+        alphas=_floats(alphas, "--alphas", False),
+        quick=quick,
+        z=margin_z,
     )
     try:
         with make_executor(executor.value, jobs, scheduler) as ex:

@@ -76,7 +76,15 @@ class StudyOptions:
     executor: str = "local"
     world: str = "sar"
     scenario: str | None = None
-    """Override the scenario of figure4/figure5/correction (bundled name or path)."""
+    """Override the scenario of figure4/figure5/correction/noise (bundled name or path)."""
+    levels: list[float] | None = None
+    """noise: position-error levels (m)."""
+    alphas: list[float] | None = None
+    """noise: correction gains to run."""
+    quick: bool = False
+    """noise: the CI-sized sweep (one level, one seed, short missions)."""
+    z: float | None = None
+    """noise: the planner's margin_z (None: the scenario's)."""
 
 
 @dataclass
@@ -1155,10 +1163,14 @@ def run_study(name: str, opts: StudyOptions, out: Path, executor: Executor) -> S
         return run_timing(opts, out, executor)
     if name == "correction":
         return run_correction(opts, out, executor)
+    if name == "noise":
+        from mrptree.experiments.noise import run_noise
+
+        return run_noise(opts, out, executor)
     if name == "all":
         return run_all(opts, out, executor)
     raise ExperimentError(
-        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, all"
+        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, noise, all"
     )
 
 

@@ -86,6 +86,61 @@ def mission_trial(params: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def noise_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One mission (shared planner) at a position-error level, fixed or sized margins.
+
+    params: scenario, seed, alpha, max_duration_s (None: the scenario's),
+    position_error_m (L: the ``ou`` walk's stationary std per axis, velocity walk L/10,
+    the rest of the scenario's noise profile kept), margins (``"fixed"``: the scenario's
+    margins; ``"sized"``: every robot declares ``position_sigma_m`` = L), z (the
+    planner's ``margin_z``; None: the scenario's). Returns the :data:`MISSION_FIELDS`, the
+    parameters and ``collisions_measured`` (contacts/G violations on measured states).
+    """
+    from mrptree.scenario import load_scenario
+    from mrptree.sim.run import MissionRunner
+
+    level = float(params["position_error_m"])
+    margins = str(params["margins"])
+    if margins not in ("fixed", "sized"):
+        raise ExperimentError(f"margins {margins!r}; allowed: fixed, sized")
+    sc = load_scenario(params["scenario"])
+    noise = sc.noise.model_copy(
+        update={
+            "walk_model": "ou",
+            "position_walk_std_m": level,
+            "velocity_walk_std_m_s": level / 10.0,
+        }
+    )
+    cons = sc.constraints
+    if margins == "sized":
+        cons = cons.model_copy(
+            update={"uav_position_sigma_m": level, "ugv_position_sigma_m": level}
+        )
+    planner = sc.planner
+    if params.get("z") is not None:
+        planner = planner.model_copy(update={"margin_z": float(params["z"])})
+    sc = sc.model_copy(update={"noise": noise, "constraints": cons, "planner": planner})
+    runner = MissionRunner(
+        sc,
+        seed=params.get("seed"),
+        alpha=params.get("alpha"),
+        planners="shared",
+        max_duration_s=params.get("max_duration_s"),
+    )
+    res = runner.run()
+    s = res.summary.to_dict()
+    out: dict[str, Any] = {k: s[k] for k in MISSION_FIELDS}
+    out["collisions_measured"] = s["collisions_measured"]
+    out["position_error_m"] = level
+    out["margins"] = margins
+    out["margin_z"] = float(sc.planner.margin_z)
+    out["end_reason"] = s["end_reason"]
+    out["min_separation_uav_m"] = s["min_separation_uav_m"]
+    out["min_separation_ugv_m"] = s["min_separation_ugv_m"]
+    out["max_duration_s"] = runner.max_ticks * runner.cycle_s
+    return out
+
+
 def timing_trial(params: dict[str, Any]) -> dict[str, Any]:
     """Wall time of every Alg. 2 iteration for ``cycles`` cycles of one stage.
 

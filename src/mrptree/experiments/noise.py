@@ -1,0 +1,289 @@
+"""``mrptree experiment noise``: success and safety against the position error (issue 12).
+
+For every position-error level L (the ``ou`` walk's stationary std per axis, velocity
+walk L/10, the scenario's other noise kept), with fixed margins (the scenario's) and with
+margins sized from uncertainty (every robot declares ``position_sigma_m`` = L; the
+planner adds ``z * sigma`` to the obstacle margin and ``z * sqrt(2) * sigma`` to the pair
+margin), for each alpha and seed: one shared-planner mission (:func:`~mrptree.experiments.
+trials.noise_trial`), one row in ``trials.jsonl``. The report gives per level and mode the
+completion rate and the rate of runs with contacts or G violations, on true states and on
+measured states, each with its Wilson 95 % interval (``scipy.stats.binomtest``), the
+completion time and the prediction error; the figure plots the rates against L.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any
+
+from mrptree.experiments.engine import Trial, done_rows, open_errors, run_trials
+from mrptree.experiments.stats import mean_std
+from mrptree.experiments.studies import (
+    StudyOptions,
+    StudyResult,
+    _errors_md,
+    _load,
+    _machine,
+    _subplots,
+    _table,
+    fmt,
+    fmt_ms,
+)
+
+NOISE_LEVELS = (0.05, 0.25, 0.5, 1.0, 2.0, 5.0)
+NOISE_ALPHAS = (0.1, 0.0)
+NOISE_MARGINS = ("fixed", "sized")
+NOISE_TRIALS = 10
+QUICK = {"levels": (0.5,), "alphas": (0.1,), "trials": 1, "max_duration_s": 3.0}
+"""``--quick``: one level, both margin modes, one seed, 3 s of mission (CI)."""
+
+
+def noise_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, Any]]:
+    scen = opts.scenario or "sar_1uav_4ugv"
+    sc = _load(scen, None)
+    quick = bool(opts.quick)
+    levels = tuple(opts.levels or (QUICK["levels"] if quick else NOISE_LEVELS))
+    alphas = tuple(
+        opts.alphas if opts.alphas is not None else (QUICK["alphas"] if quick else NOISE_ALPHAS)
+    )
+    n = int(opts.trials or (QUICK["trials"] if quick else NOISE_TRIALS))
+    cap = opts.max_duration_s or (QUICK["max_duration_s"] if quick else None)
+    seed0 = sc.seed if opts.seed is None else int(opts.seed)
+    z = opts.z
+    trials = []
+    for level in levels:
+        for margins in NOISE_MARGINS:
+            for alpha in alphas:
+                for i in range(n):
+                    trials.append(
+                        Trial(
+                            id=f"noise|{sc.name}|L={level:g}|margins={margins}|alpha={alpha:g}|"
+                            f"seed={seed0 + i}|cap={cap or 0:g}|z={z if z is not None else '-'}",
+                            fn="noise_trial",
+                            params={
+                                "scenario": scen,
+                                "seed": seed0 + i,
+                                "alpha": float(alpha),
+                                "max_duration_s": cap,
+                                "position_error_m": float(level),
+                                "margins": margins,
+                                "z": z,
+                            },
+                        )
+                    )
+    meta = {
+        "scenario": sc.name,
+        "levels": list(levels),
+        "alphas": list(alphas),
+        "trials": n,
+        "seed0": seed0,
+        "cap_s": cap,
+        "z": float(sc.planner.margin_z if z is None else z),
+        "quick": quick,
+    }
+    return sc, trials, meta
+
+
+def run_noise(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
+    sc, trials, meta = noise_trials(opts)
+    stats = run_trials("noise", trials, out, executor)
+    res = analyse_noise(out, sc, trials, meta)
+    res.stats = stats
+    return res
+
+
+def rate_ci(k: int, n: int) -> tuple[float | None, float | None, float | None]:
+    """k/n with its Wilson 95 % interval (None when n = 0)."""
+    if n == 0:
+        return None, None, None
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return k / n, float(ci.low), float(ci.high)
+
+
+def _rate_text(k: int, n: int) -> str:
+    p, lo, hi = rate_ci(k, n)
+    if p is None or lo is None or hi is None:
+        return "—"
+    return f"{k}/{n} ({100 * p:.0f} %, CI {100 * lo:.0f}-{100 * hi:.0f} %)"
+
+
+def _collided(c: dict[str, Any] | None) -> bool | None:
+    if c is None:
+        return None
+    return int(c.get("obstacle", 0)) > 0 or int(c.get("inter_robot", 0)) > 0
+
+
+def noise_cells(out: Path, trials: list[Trial]) -> dict[tuple[float, str, float], dict[str, Any]]:
+    """Per (level, margins, alpha): counts, rates and means over the finished runs."""
+    rows = done_rows(out, trials)
+    groups: dict[tuple[float, str, float], list[dict[str, Any]]] = {}
+    for t in trials:
+        key = (t.params["position_error_m"], t.params["margins"], t.params["alpha"])
+        groups.setdefault(key, [])
+        r = rows.get(t.id)
+        if r is not None:
+            groups[key].append(r["result"])
+    cells = {}
+    for key, rs in groups.items():
+        n = len(rs)
+        done = sum(bool(r["mission_complete"]) for r in rs)
+        hit = sum(bool(_collided(r["collisions"])) for r in rs)
+        meas = [r for r in rs if r.get("collisions_measured") is not None]
+        hit_m = sum(bool(_collided(r["collisions_measured"])) for r in meas)
+        steps = [int(r["collisions"]["obstacle"]) + int(r["collisions"]["inter_robot"]) for r in rs]
+        steps_m = [
+            int(r["collisions_measured"]["obstacle"]) + int(r["collisions_measured"]["inter_robot"])
+            for r in meas
+        ]
+        seps = [r["min_separation_m"] for r in rs if r.get("min_separation_m") is not None]
+        cells[key] = {
+            "n": n,
+            "complete": done,
+            "collided": hit,
+            "n_measured": len(meas),
+            "collided_measured": hit_m,
+            "steps": steps,
+            "steps_measured": steps_m,
+            "time": mean_std([r["completion_time_s"] for r in rs if r["mission_complete"]]),
+            "pred": mean_std([r["mean_prediction_error_m"] for r in rs]),
+            "pred_true": mean_std([r["mean_prediction_error_true_m"] for r in rs]),
+            "min_sep": min(seps) if seps else None,
+        }
+    return cells
+
+
+def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any]) -> StudyResult:
+    cells = noise_cells(out, trials)
+    errs = open_errors(out, trials)
+    res = StudyResult("noise", out, out / "report.md", errors=errs)
+    levels, alphas = meta["levels"], meta["alphas"]
+    fig_path = out / "noise.png"
+    fig, axes = _subplots(1, 2, figsize=(11, 4.2))
+    styles = {"fixed": ("tab:red", "o"), "sized": ("tab:blue", "s")}
+    for margins in NOISE_MARGINS:
+        for ai, alpha in enumerate(alphas):
+            col, mk = styles[margins]
+            ls = "-" if ai == 0 else ":"
+            lab = f"{margins} margins, alpha {alpha:g}"
+            xs, ok, okl, okh, hit, hitl, hith, hm = [], [], [], [], [], [], [], []
+            for L in levels:
+                c = cells.get((L, margins, alpha))
+                if c is None or c["n"] == 0:
+                    continue
+                xs.append(L)
+                p, lo, hi = rate_ci(c["complete"], c["n"])
+                ok.append(p)
+                okl.append(p - lo)
+                okh.append(hi - p)
+                p, lo, hi = rate_ci(c["collided"], c["n"])
+                hit.append(p)
+                hitl.append(p - lo)
+                hith.append(hi - p)
+                pm, _, _ = rate_ci(c["collided_measured"], c["n_measured"])
+                hm.append(math.nan if pm is None else pm)
+            if not xs:
+                continue
+            axes[0].errorbar(
+                xs, ok, yerr=[okl, okh], color=col, marker=mk, ls=ls, label=lab, capsize=3
+            )
+            axes[1].errorbar(
+                xs,
+                hit,
+                yerr=[hitl, hith],
+                color=col,
+                marker=mk,
+                ls=ls,
+                label=lab + " (true)",
+                capsize=3,
+            )
+            axes[1].plot(
+                xs, hm, color=col, marker=mk, ls="--", alpha=0.5, label=lab + " (measured)"
+            )
+    for ax, title in (
+        (axes[0], "(a) missions complete"),
+        (axes[1], "(b) runs with contacts or G violations"),
+    ):
+        ax.set_xscale("log")
+        ax.set_xlabel("position error L (m, stationary std per axis)")
+        ax.set_ylabel("fraction of runs (Wilson 95 % CI)")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{sc.name}: success and safety against position error (z = {meta['z']:g})")
+    fig.tight_layout()
+    fig.savefig(fig_path, dpi=110)
+    res.figures.append(fig_path)
+
+    lines = [
+        f"# Position error, fixed vs uncertainty-sized margins: {sc.name}",
+        "",
+        f"Seeds {meta['seed0']}..{meta['seed0'] + meta['trials'] - 1} per cell, shared planner, "
+        f"mission limit {meta['cap_s'] or sc.timing.max_duration_s:g} s, "
+        f"alpha {', '.join(f'{a:g}' for a in alphas)}. Noise: the scenario's profile "
+        f"({sc.noise.profile}) with the position walk (`ou`) at stationary std L per axis "
+        "and the velocity walk at L/10. Sized margins: every robot declares "
+        f"`position_sigma_m` = L, obstacle margin {sc.constraints.obstacle_margin_m:g} m + "
+        f"z L, pair margin {sc.constraints.pair_margin_m:g} m + z sqrt(2) L, z = {meta['z']:g}. "
+        "Contacts and G violations are counted per control step on the true states (the "
+        "safety measure) and, beside them, on the measured states (all the paper could see). "
+        "Rates carry Wilson 95 % intervals (`scipy.stats.binomtest(...).proportion_ci`).",
+        "",
+        f"![success and safety against noise level]({fig_path.name})",
+        "",
+    ]
+    if meta["quick"]:
+        lines += ["**Quick mode** (CI smoke run): 3 s missions; the numbers mean nothing.", ""]
+    hdr = [
+        "margins",
+        "alpha",
+        "complete",
+        "runs with contacts/G viol. (true)",
+        "… (measured)",
+        "violation steps per run (true)",
+        "… (measured)",
+        "min separation (m)",
+        "completion time (s)",
+        "prediction error (m)",
+    ]
+    for L in levels:
+        rows = []
+        for margins in NOISE_MARGINS:
+            for alpha in alphas:
+                c = cells.get((L, margins, alpha))
+                if c is None:
+                    continue
+                n = c["n"]
+                tm, ts, tn = c["time"]
+                pm, ps, pn = c["pred"]
+                rows.append(
+                    [
+                        margins,
+                        f"{alpha:g}",
+                        _rate_text(c["complete"], n),
+                        _rate_text(c["collided"], n),
+                        _rate_text(c["collided_measured"], c["n_measured"]),
+                        ", ".join(str(s) for s in c["steps"]) or "—",
+                        ", ".join(str(s) for s in c["steps_measured"]) or "—",
+                        fmt(c["min_sep"], 3),
+                        fmt_ms(tm, ts, tn, n),
+                        fmt_ms(pm, ps, pn, None, 3),
+                    ]
+                )
+        lines += [f"## L = {L:g} m", "", _table(hdr, rows), ""]
+    lines += [f"Machine: {_machine()}.", _errors_md(errs)]
+    res.report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    res.numbers = {
+        f"L={k[0]:g}|{k[1]}|alpha={k[2]:g}": {
+            kk: v for kk, v in c.items() if kk not in ("steps", "steps_measured")
+        }
+        for k, c in cells.items()
+    }
+    return res
+
+
+__all__ = ["NOISE_LEVELS", "analyse_noise", "noise_cells", "noise_trials", "rate_ci", "run_noise"]
