@@ -364,3 +364,23 @@ __all__ = [
     "team_step",
     "ufuncs_match_libm",
 ]
+
+
+# -- margins sized from uncertainty -----------------------------------------------------------
+def pair_slack_sized_np(pos: np.ndarray, sig: np.ndarray, rho: float, z: float) -> float:
+    """:func:`mrptree.planning.kernels._pair_slack_sized` over all pairs at once: the
+    smallest ``d_ij - rho_ij`` with ``rho_ij = rho + z * sqrt(sig_i^2 + sig_j^2)`` among
+    pairs closer than their rho_ij (inf when none). Same operation order as the kernel
+    (squared components summed left to right), so the result is bit-identical."""
+    n = pos.shape[0]
+    if n < 2:
+        return math.inf
+    i, j = np.triu_indices(n, 1)
+    acc = (pos[j, 0] - pos[i, 0]) * (pos[j, 0] - pos[i, 0])
+    for d in range(1, pos.shape[1]):
+        t = pos[j, d] - pos[i, d]
+        acc = acc + t * t
+    rij = rho + z * np.sqrt(sig[i] * sig[i] + sig[j] * sig[j])
+    s = np.sqrt(acc) - rij
+    s = s[s < 0.0]
+    return float(s.min()) if s.size else math.inf

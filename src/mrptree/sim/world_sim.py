@@ -11,10 +11,11 @@ air-relative velocity), and a new measurement is formed:
   - ``"ou"``: Ornstein-Uhlenbeck walks (bounded drift) with stationary std
     ``position_walk_std_m`` / ``velocity_walk_std_m_s`` and time constant
     ``walk_time_constant_s``; they start drawn from the stationary distribution;
-  - ``"random-walk"`` (the paper's wording, Sec. 5.4): errors that start at zero and
-    grow as a random walk, ``e <- e + rate * sqrt(dt) * N(0, 1)`` per axis each control
-    step (so ``Var e(t) = rate^2 t``), with growth rates ``position_walk_rate_m_sqrt_s``
-    / ``velocity_walk_rate_m_s_sqrt_s``; when a bound (``position_walk_bound_m`` /
+  - ``"random-walk"`` (the paper's wording, Sec. 5.4): errors that are zero in the
+    measurement at t = 0 and grow as a random walk, ``e <- e + rate * sqrt(dt) * N(0, 1)``
+    per axis each control step after it (so ``Var e(t) = rate^2 t``, t = steps * dt),
+    with growth rates ``position_walk_rate_m_sqrt_s`` /
+    ``velocity_walk_rate_m_s_sqrt_s``; when a bound (``position_walk_bound_m`` /
     ``velocity_walk_bound_m_s``, 0 = none) is set, an error vector longer than the bound
     is scaled back onto it (``|e| <= bound`` always);
 
@@ -279,6 +280,7 @@ class WorldSim:
 
     def _init_walks(self) -> None:
         nzA, nzG = self._take()
+        self.walk_steps = -1  # the first measurement (t = 0) does not step a random walk
         if self.walk_model == "random-walk":
             return  # the paper's walks start at zero (the row drawn above is unused)
         sp = self.noise["position_walk_std_m"]
@@ -292,6 +294,7 @@ class WorldSim:
 
     def _step_walks(self, nzA: dict, nzG: dict) -> None:
         n = self.noise
+        self.walk_steps += 1
         if self.walk_model == "ou":
             a = self.a_walk
             s = math.sqrt(max(1.0 - a * a, 0.0))
@@ -303,6 +306,8 @@ class WorldSim:
                 w = s * n["position_walk_std_m"] * self._gen_common.standard_normal(3)
                 self.e_common = a * self.e_common + w
             return
+        if self.walk_steps == 0:
+            return  # measured at t = 0: the random walks are still at zero
         sq = math.sqrt(self.dt)
         rp = n.get("position_walk_rate_m_sqrt_s", 0.0) * sq
         rv = n.get("velocity_walk_rate_m_s_sqrt_s", 0.0) * sq
