@@ -36,7 +36,10 @@ NOISE_LEVELS = (0.05, 0.25, 0.5, 1.0, 2.0, 5.0)
 NOISE_ALPHAS = (0.1, 0.0)
 NOISE_MARGINS = ("fixed", "sized")
 NOISE_TRIALS = 10
-QUICK = {"levels": (0.5,), "alphas": (0.1,), "trials": 1, "max_duration_s": 3.0}
+QUICK_LEVELS = (0.5,)
+QUICK_ALPHAS = (0.1,)
+QUICK_TRIALS = 1
+QUICK_DURATION_S = 3.0
 """``--quick``: one level, both margin modes, one seed, 3 s of mission (CI)."""
 
 
@@ -44,12 +47,12 @@ def noise_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, Any]]:
     scen = opts.scenario or "sar_1uav_4ugv"
     sc = _load(scen, None)
     quick = bool(opts.quick)
-    levels = tuple(opts.levels or (QUICK["levels"] if quick else NOISE_LEVELS))
+    levels = tuple(opts.levels or (QUICK_LEVELS if quick else NOISE_LEVELS))
     alphas = tuple(
-        opts.alphas if opts.alphas is not None else (QUICK["alphas"] if quick else NOISE_ALPHAS)
+        opts.alphas if opts.alphas is not None else (QUICK_ALPHAS if quick else NOISE_ALPHAS)
     )
-    n = int(opts.trials or (QUICK["trials"] if quick else NOISE_TRIALS))
-    cap = opts.max_duration_s or (QUICK["max_duration_s"] if quick else None)
+    n = int(opts.trials or (QUICK_TRIALS if quick else NOISE_TRIALS))
+    cap = opts.max_duration_s or (QUICK_DURATION_S if quick else None)
     seed0 = sc.seed if opts.seed is None else int(opts.seed)
     z = opts.z
     trials = []
@@ -94,10 +97,10 @@ def run_noise(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
     return res
 
 
-def rate_ci(k: int, n: int) -> tuple[float | None, float | None, float | None]:
-    """k/n with its Wilson 95 % interval (None when n = 0)."""
+def rate_ci(k: int, n: int) -> tuple[float, float, float]:
+    """k/n with its Wilson 95 % interval (NaN when n = 0)."""
     if n == 0:
-        return None, None, None
+        return math.nan, math.nan, math.nan
     from scipy.stats import binomtest
 
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
@@ -105,9 +108,9 @@ def rate_ci(k: int, n: int) -> tuple[float | None, float | None, float | None]:
 
 
 def _rate_text(k: int, n: int) -> str:
-    p, lo, hi = rate_ci(k, n)
-    if p is None or lo is None or hi is None:
+    if n == 0:
         return "—"
+    p, lo, hi = rate_ci(k, n)
     return f"{k}/{n} ({100 * p:.0f} %, CI {100 * lo:.0f}-{100 * hi:.0f} %)"
 
 
@@ -184,7 +187,7 @@ def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any])
                 hitl.append(p - lo)
                 hith.append(hi - p)
                 pm, _, _ = rate_ci(c["collided_measured"], c["n_measured"])
-                hm.append(math.nan if pm is None else pm)
+                hm.append(pm)
             if not xs:
                 continue
             axes[0].errorbar(
