@@ -304,3 +304,17 @@ def test_quick_noise_sweep_writes_its_rows(tmp_path):
     rep = (out / "report.md").read_text()
     assert "## L = 0.5 m" in rep and "CI" in rep
     assert (out / "noise.png").stat().st_size > 1000
+
+
+@pytest.mark.timeout(60)
+def test_formation_fit_reports_a_formation_inside_its_sized_pair_margin(sar1):
+    assert all(f["fits"] for f in Team(sar1).formation_fit())
+    bad = {f["group"]: f for f in Team(_sized(sar1, 0.5, 0.5)).formation_fit()}
+    g = bad["ground"]  # 4 UGVs on a 2 m circle: slots 2.83 m apart
+    assert not g["fits"]
+    assert g["spacing_m"] == pytest.approx(2 * 2.0 * math.sin(math.pi / 4))
+    z = sar1.planner.margin_z
+    want = sar1.constraints.ugv_rho_m + sar1.constraints.pair_margin_m + z * math.sqrt(0.5)
+    assert g["needed_m"] == pytest.approx(want)
+    res = CliRunner().invoke(app, ["check", "sar_1uav_4ugv"])
+    assert res.exit_code == 0 and "warning" not in res.output

@@ -81,6 +81,16 @@ def check(
     """Validate a scenario and print a short description."""
     sc = _load(scenario)
     console.print(sc.describe(), highlight=False)
+    from mrptree.team import Team
+
+    for f in Team(sc).formation_fit():
+        if not f["fits"]:
+            console.print(
+                f"[yellow]warning:[/] group {f['group']!r}: formation slots {f['spacing_m']:.2f} m "
+                f"apart, but its pairs need {f['needed_m']:.2f} m (rho + pair margin, sized "
+                "from position_sigma_m): every plan starts inside the pair margin",
+                highlight=False,
+            )
     console.print("[green]ok[/]")
 
 

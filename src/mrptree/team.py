@@ -16,6 +16,7 @@ import numpy as np
 
 from mrptree.control.car import CarController
 from mrptree.control.quadrotor import QuadrotorController
+from mrptree.formation import circle_offsets
 from mrptree.planning.kdata import TeamKernel
 from mrptree.scenario import Scenario
 
@@ -119,6 +120,30 @@ class Team:
         base = float(sc.constraints.obstacle_margin_m if margin is None else margin)
         pm = float(sc.constraints.pair_margin_m)
         return base + z * s, pm + z * np.sqrt(s[:, None] ** 2 + s[None, :] ** 2)
+
+    def formation_fit(self, sigmas: np.ndarray | None = None) -> list[dict]:
+        """Whether each group's formation keeps its own robots apart by their (sized) pair
+        distance: per group with several robots, the smallest slot spacing and the largest
+        ``rho + pair margin`` among its pairs. A group whose slots are closer than that
+        starts every plan inside a margin (the constraint is relaxed and can never be met),
+        so the planner cannot keep the sized margin; ``fits`` is then False."""
+        sc = self.scenario
+        _, pm = self.margins(sigmas)
+        out = []
+        for g in sc.groups:
+            members = [self.team_index(i) for i, r in enumerate(sc.robots) if r.group == g.name]
+            if len(members) < 2:
+                continue
+            off = circle_offsets(len(members), g.radius_m, g.phase_rad)
+            d = np.linalg.norm(off[:, None, :] - off[None, :, :], axis=-1)
+            spacing = float(np.min(d[np.triu_indices(len(members), 1)]))
+            idx = np.array(members)
+            sub = pm[np.ix_(idx, idx)][np.triu_indices(len(members), 1)]
+            need = float(sc.rho(g.type) + np.max(sub))
+            out.append(
+                {"group": g.name, "spacing_m": spacing, "needed_m": need, "fits": spacing >= need}
+            )
+        return out
 
     def kernel_tuple(
         self,

@@ -159,6 +159,29 @@ def noise_cells(out: Path, trials: list[Trial]) -> dict[tuple[float, str, float]
     return cells
 
 
+def _fit_lines(sc: Any, level: float, z: float) -> list[str]:
+    """The sized formations that do not keep their own robots apart (Team.formation_fit)."""
+    from mrptree.experiments.trials import noise_scenario
+    from mrptree.team import Team
+
+    bad = [f for f in Team(noise_scenario(sc, level, "sized", z)).formation_fit() if not f["fits"]]
+    if not bad:
+        return [
+            "Sized margins: every formation keeps its slots apart by its sized pair distance.",
+            "",
+        ]
+    txt = "; ".join(
+        f"group `{f['group']}`: slots {f['spacing_m']:.2f} m apart, sized pairs need "
+        f"{f['needed_m']:.2f} m"
+        for f in bad
+    )
+    return [
+        f"Sized margins: **formation does not fit its own pair margin** ({txt}): every plan "
+        "starts with that pair constraint relaxed and it can never be met.",
+        "",
+    ]
+
+
 def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any]) -> StudyResult:
     cells = noise_cells(out, trials)
     errs = open_errors(out, trials)
@@ -278,6 +301,7 @@ def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any])
                     ]
                 )
         lines += [f"## L = {L:g} m", "", _table(hdr, rows), ""]
+        lines += _fit_lines(sc, L, meta["z"])
     lines += [f"Machine: {_machine()}.", _errors_md(errs)]
     res.report.write_text("\n".join(lines) + "\n", encoding="utf-8")
     res.numbers = {

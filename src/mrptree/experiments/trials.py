@@ -86,6 +86,30 @@ def mission_trial(params: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def noise_scenario(sc: Any, level: float, margins: str, z: float | None = None) -> Any:
+    """The scenario of a noise-sweep run: ``ou`` position walk of stationary std ``level``
+    per axis, velocity walk ``level / 10``; with ``margins`` ``"sized"`` every robot
+    declares ``position_sigma_m`` = ``level``; ``z`` overrides ``planner.margin_z``."""
+    if margins not in ("fixed", "sized"):
+        raise ExperimentError(f"margins {margins!r}; allowed: fixed, sized")
+    noise = sc.noise.model_copy(
+        update={
+            "walk_model": "ou",
+            "position_walk_std_m": float(level),
+            "velocity_walk_std_m_s": float(level) / 10.0,
+        }
+    )
+    cons = sc.constraints
+    if margins == "sized":
+        cons = cons.model_copy(
+            update={"uav_position_sigma_m": float(level), "ugv_position_sigma_m": float(level)}
+        )
+    planner = sc.planner
+    if z is not None:
+        planner = planner.model_copy(update={"margin_z": float(z)})
+    return sc.model_copy(update={"noise": noise, "constraints": cons, "planner": planner})
+
+
 def noise_trial(params: dict[str, Any]) -> dict[str, Any]:
     """One mission (shared planner) at a position-error level, fixed or sized margins.
 
@@ -101,25 +125,7 @@ def noise_trial(params: dict[str, Any]) -> dict[str, Any]:
 
     level = float(params["position_error_m"])
     margins = str(params["margins"])
-    if margins not in ("fixed", "sized"):
-        raise ExperimentError(f"margins {margins!r}; allowed: fixed, sized")
-    sc = load_scenario(params["scenario"])
-    noise = sc.noise.model_copy(
-        update={
-            "walk_model": "ou",
-            "position_walk_std_m": level,
-            "velocity_walk_std_m_s": level / 10.0,
-        }
-    )
-    cons = sc.constraints
-    if margins == "sized":
-        cons = cons.model_copy(
-            update={"uav_position_sigma_m": level, "ugv_position_sigma_m": level}
-        )
-    planner = sc.planner
-    if params.get("z") is not None:
-        planner = planner.model_copy(update={"margin_z": float(params["z"])})
-    sc = sc.model_copy(update={"noise": noise, "constraints": cons, "planner": planner})
+    sc = noise_scenario(load_scenario(params["scenario"]), level, margins, params.get("z"))
     runner = MissionRunner(
         sc,
         seed=params.get("seed"),
