@@ -223,6 +223,17 @@ def test_correction_report_is_computed_from_the_data(tmp_path):
         200 * 8.0 / 2 / 60, abs=0.051
     )
     pngs_ok(tmp_path / "correction.png")
+    # intervals and paired tests beside the bare fractions (issue 12, item 4)
+    from scipy.stats import binomtest, wilcoxon
+
+    ci = binomtest(3, 4).proportion_ci(method="wilson")
+    assert t["error improved: Wilson 95 % CI of the fraction"][1] == (
+        f"{100 * ci.low:.1f} to {100 * ci.high:.1f}"
+    )
+    p = wilcoxon([1.0, 1.0, 1.0, 0.4], [0.5, 1.2, 0.9, 0.3]).pvalue
+    assert t["error with vs without: Wilcoxon signed-rank p"][1] == f"{p:.3g}"
+    lo, hi = (num(x) for x in t["mean error improvement: bootstrap 95 % CI (%)"][1].split(" to "))
+    assert -20 <= lo <= (50 - 20 + 10 + 25) / 4 <= hi <= 50
 
 
 def test_command_imports_are_light():

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mrptree.experiments.engine import Trial, done_rows, open_errors, run_trials
-from mrptree.experiments.stats import mean_std
+from mrptree.experiments.stats import mean_std, proportion_ci
 from mrptree.experiments.studies import (
     StudyOptions,
     StudyResult,
@@ -101,10 +101,9 @@ def rate_ci(k: int, n: int) -> tuple[float, float, float]:
     """k/n with its Wilson 95 % interval (NaN when n = 0)."""
     if n == 0:
         return math.nan, math.nan, math.nan
-    from scipy.stats import binomtest
-
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return k / n, float(ci.low), float(ci.high)
+    ci = proportion_ci(k, n)
+    assert ci is not None
+    return k / n, ci[0], ci[1]
 
 
 def _rate_text(k: int, n: int) -> str:

@@ -1,4 +1,4 @@
-"""Small statistics used by the reports (numpy only)."""
+"""Small statistics used by the reports (numpy; scipy for the tests and intervals)."""
 
 from __future__ import annotations
 
@@ -60,3 +60,39 @@ def linear_suffices(lin: PolyFit | None, quad: PolyFit | None) -> bool | None:
     if lin is None or quad is None or not math.isfinite(lin.r2):
         return None
     return (quad.r2 - lin.r2) < QUAD_GAIN_MAX
+
+
+def proportion_ci(k: int, n: int, level: float = 0.95) -> tuple[float, float] | None:
+    """Wilson interval of the rate k/n (``scipy.stats.binomtest(...).proportion_ci``)."""
+    if n <= 0:
+        return None
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def bootstrap_mean_ci(
+    xs: Sequence[float], level: float = 0.95, n_boot: int = 10000, seed: int = 0
+) -> tuple[float, float] | None:
+    """Percentile bootstrap interval of the mean (fixed seed: the report is reproducible)."""
+    v = np.asarray([x for x in xs if x is not None], dtype=float)
+    if v.size < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, (n_boot, v.size))].mean(axis=1)
+    a = (1.0 - level) / 2.0
+    return float(np.quantile(means, a)), float(np.quantile(means, 1.0 - a))
+
+
+def wilcoxon_p(without: Sequence[float], with_: Sequence[float]) -> float | None:
+    """Two-sided Wilcoxon signed-rank p-value of paired samples (None when every
+    difference is zero or there are fewer than two pairs)."""
+    a = np.asarray(without, dtype=float)
+    b = np.asarray(with_, dtype=float)
+    d = a - b
+    if d.size < 2 or not np.any(d != 0):
+        return None
+    from scipy.stats import wilcoxon
+
+    return float(wilcoxon(a, b).pvalue)

@@ -32,10 +32,13 @@ from mrptree.experiments.engine import (
 )
 from mrptree.experiments.stats import (
     QUAD_GAIN_MAX,
+    bootstrap_mean_ci,
     linear_suffices,
     mean_std,
     pct_improvement,
     polyfit_r2,
+    proportion_ci,
+    wilcoxon_p,
 )
 
 # -- the paper's numbers (Sec. 5.4) --------------------------------------------------------
@@ -948,7 +951,27 @@ def correction_numbers(pairs: list[dict[str, Any]]) -> dict[str, Any]:
         "neither": sum(not p["complete_with"] and not p["complete_without"] for p in pairs),
         "wall_pair_mean_s": float(np.mean(walls)) if walls else None,
         "cpu_pair_mean_s": float(np.mean(cpus)) if cpus else None,
+        "err_improved_ci": proportion_ci(sum(x > 0 for x in err), len(err)),
+        "err_mean_ci": bootstrap_mean_ci(err),
+        "err_wilcoxon_p": wilcoxon_p(
+            [p["err_without"] for p in pairs if p["err_imp"] is not None],
+            [p["err_with"] for p in pairs if p["err_imp"] is not None],
+        ),
+        "time_improved_ci": proportion_ci(sum(x > 0 for x in tim), len(tim)),
+        "time_mean_ci": bootstrap_mean_ci(tim),
+        "time_wilcoxon_p": wilcoxon_p(
+            [p["time_without"] for p in pairs if p["time_imp"] is not None],
+            [p["time_with"] for p in pairs if p["time_imp"] is not None],
+        ),
     }
+
+
+def _ci_pct(ci: tuple[float, float] | None, scale: float) -> str:
+    return "—" if ci is None else f"{scale * ci[0]:.1f} to {scale * ci[1]:.1f}"
+
+
+def _p(p: float | None) -> str:
+    return "—" if p is None else f"{p:.3g}"
 
 
 def _hist(ax, data: list[float], color: str, xlabel: str, title: str, paper_mean: float) -> None:
@@ -1066,6 +1089,28 @@ def analyse_correction(
         ["pairs where only the corrected mission completes", "—", str(nums["only_with"])],
         ["pairs where only the uncorrected mission completes", "—", str(nums["only_without"])],
         ["pairs where neither completes", "—", str(nums["neither"])],
+        [
+            "error improved: Wilson 95 % CI of the fraction",
+            "—",
+            _ci_pct(nums["err_improved_ci"], 100.0),
+        ],
+        [
+            "mean error improvement: bootstrap 95 % CI (%)",
+            "—",
+            _ci_pct(nums["err_mean_ci"], 1.0),
+        ],
+        ["error with vs without: Wilcoxon signed-rank p", "—", _p(nums["err_wilcoxon_p"])],
+        [
+            "time improved: Wilson 95 % CI of the fraction",
+            "—",
+            _ci_pct(nums["time_improved_ci"], 100.0),
+        ],
+        [
+            "mean completion time improvement: bootstrap 95 % CI (%)",
+            "—",
+            _ci_pct(nums["time_mean_ci"], 1.0),
+        ],
+        ["time with vs without: Wilcoxon signed-rank p", "—", _p(nums["time_wilcoxon_p"])],
         ["mean wall time of one pair (s)", "—", fmt(nums["wall_pair_mean_s"], 2)],
         ["mean CPU time of one pair (s)", "—", fmt(nums["cpu_pair_mean_s"], 2)],
         [
