@@ -318,3 +318,15 @@ def test_formation_fit_reports_a_formation_inside_its_sized_pair_margin(sar1):
     assert g["needed_m"] == pytest.approx(want)
     res = CliRunner().invoke(app, ["check", "sar_1uav_4ugv"])
     assert res.exit_code == 0 and "warning" not in res.output
+
+
+@pytest.mark.timeout(120)
+def test_reachability_reports_when_sized_margins_close_the_way(sar1):
+    from mrptree.mission import reachability
+
+    team = Team(sar1)
+    assert all(r["reachable"] for r in reachability(team))
+    # 1 m of declared error, z = 2: 2.7 m of obstacle margin does not fit the 5 m tall
+    # workspace for the UAV (floor and ceiling are walls), and closes the cars' passages
+    closed = reachability(Team(_sized(sar1, 1.0, 1.0)))
+    assert not any(r["reachable"] for r in closed)

@@ -91,6 +91,16 @@ def check(
                 "from position_sigma_m): every plan starts inside the pair margin",
                 highlight=False,
             )
+    from mrptree.mission import reachability
+
+    for r in reachability(Team(sc)):
+        if not r["reachable"]:
+            console.print(
+                f"[yellow]warning:[/] stage {r['stage']!r}: the goal cannot be reached through "
+                f"the free space the planning margins leave ({100 * r['free_fraction']:.0f} % "
+                "of the formation's centre grid is free)",
+                highlight=False,
+            )
     console.print("[green]ok[/]")
 
 

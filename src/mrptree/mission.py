@@ -112,3 +112,47 @@ def plan_stages(team: Team) -> list[StagePlan]:
             )
         )
     return out
+
+
+def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
+    """Whether each stage's formation can reach its goal through the free space its
+    planning margins leave (sized from ``sigmas`` or the declared ``position_sigma_m``).
+
+    For each stage: the geodesic field of the stage's formation
+    (:class:`~mrptree.planning.heuristic.GeodesicHeuristic`, cells free when every slot
+    clears its planning radius), evaluated at where the stage starts (the centre of the
+    robots' starts when none of them moved in an earlier stage, else the previous goal's
+    centre). ``reachable`` False: no free path of grid cells joins start and goal, e.g.
+    the margins sized from uncertainty no longer fit a passage.
+    """
+    from mrptree.planning.heuristic import UNREACHABLE_COST, GeodesicHeuristic
+
+    x0 = team.initial_states()
+    out = []
+    moved: set[int] = set()
+    prev_goal: np.ndarray | None = None
+    for st in plan_stages(team):
+        tm = team.kernel_tuple(st.activeA, st.activeG, sigmas=sigmas)
+        h = GeodesicHeuristic(st.formation, tm, st.goal_c, st.goal_r_tree)
+        active = {int(t) for t in st.active}
+        if prev_goal is None or not (active & moved):
+            pa = np.array([x0[t][:3] for t in st.activeA]).reshape(-1, 3)
+            pg = np.array([x0[t][:2] for t in st.activeG]).reshape(-1, 2)
+            c = st.formation.centre_of(pa, pg)
+        else:
+            c = np.empty(st.formation.dim)
+            c[:2] = prev_goal
+            if st.formation.dim == 3:
+                c[2] = 0.5 * (st.formation.lo[2] + st.formation.hi[2])
+        cost = float(h(c)[0])
+        out.append(
+            {
+                "stage": st.stage.name,
+                "reachable": cost < UNREACHABLE_COST,
+                "free_fraction": float(np.mean(h.free)),
+                "geodesic_m": cost if cost < UNREACHABLE_COST else None,
+            }
+        )
+        moved |= active
+        prev_goal = st.goal_c
+    return out

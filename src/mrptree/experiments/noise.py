@@ -159,26 +159,32 @@ def noise_cells(out: Path, trials: list[Trial]) -> dict[tuple[float, str, float]
 
 
 def _fit_lines(sc: Any, level: float, z: float) -> list[str]:
-    """The sized formations that do not keep their own robots apart (Team.formation_fit)."""
+    """What ``mrptree check`` says of the sized margins at ``level``: formations that do
+    not keep their own robots apart (Team.formation_fit) and stage reachability."""
     from mrptree.experiments.trials import noise_scenario
+    from mrptree.mission import reachability
     from mrptree.team import Team
 
-    bad = [f for f in Team(noise_scenario(sc, level, "sized", z)).formation_fit() if not f["fits"]]
+    team = Team(noise_scenario(sc, level, "sized", z))
+    bad = [f for f in team.formation_fit() if not f["fits"]]
     if not bad:
-        return [
-            "Sized margins: every formation keeps its slots apart by its sized pair distance.",
-            "",
-        ]
-    txt = "; ".join(
-        f"group `{f['group']}`: slots {f['spacing_m']:.2f} m apart, sized pairs need "
-        f"{f['needed_m']:.2f} m"
-        for f in bad
+        line = "Sized margins: every formation keeps its slots apart by its sized pair distance."
+    else:
+        txt = "; ".join(
+            f"group `{f['group']}`: slots {f['spacing_m']:.2f} m apart, sized pairs need "
+            f"{f['needed_m']:.2f} m"
+            for f in bad
+        )
+        line = (
+            f"Sized margins: **formation does not fit its own pair margin** ({txt}): every "
+            "plan starts with that pair constraint relaxed and it can never be met."
+        )
+    reach = "; ".join(
+        f"`{r['stage']}` {'reachable' if r['reachable'] else '**unreachable**'} "
+        f"({100 * r['free_fraction']:.0f} % of the centre grid free)"
+        for r in reachability(team)
     )
-    return [
-        f"Sized margins: **formation does not fit its own pair margin** ({txt}): every plan "
-        "starts with that pair constraint relaxed and it can never be met.",
-        "",
-    ]
+    return [f"{line} Stage reachability with the sized margins: {reach}.", ""]
 
 
 def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any]) -> StudyResult:
