@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mrptree.errors import ConfigurationError, PlannerError
 from mrptree.mission import StagePlan, plan_stages
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
@@ -188,7 +189,7 @@ class Agent:
         """Samples expanded per cycle from now on (0: the caller expands by itself)."""
         n = int(n)
         if n < 0:
-            raise ValueError(f"budget must be >= 0, got {n}")
+            raise ConfigurationError(f"budget must be >= 0, got {n}")
         self._budget = n
 
     @property
@@ -338,7 +339,7 @@ class Agent:
         sc0 = self._original_scenario
         keep = [i for i in range(len(sc0.robots)) if i not in self.removed]
         if self.robot is not None and self.ids[self.robot] in dead:
-            raise ValueError("an agent cannot remove its own robot")
+            raise ConfigurationError("an agent cannot remove its own robot")
         own = None if self.robot is None else self.ids[self.robot]
         sc = sc0.model_copy(update={"robots": [sc0.robots[i] for i in keep]})
         team = Team(sc)
@@ -558,7 +559,7 @@ class Agent:
         tree.cut_to_k(k_team)
         self._k = k_team
         if not self.arrived and tree.tick[tree.root] != tick:
-            raise RuntimeError(f"tree root at tick {tree.tick[tree.root]}, cycle at {tick}")
+            raise PlannerError(f"tree root at tick {tree.tick[tree.root]}, cycle at {tick}")
         return k_team, clamped
 
     def _team_states(

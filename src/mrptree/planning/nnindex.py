@@ -44,7 +44,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from mrptree.errors import MrptreeError
+from mrptree.errors import ConfigurationError, MrptreeError, NotFoundError
 
 __all__ = ["EmptyIndexError", "NearestIndex"]
 
@@ -578,31 +578,31 @@ def _check_groups(
     dim: int, groups: Sequence[tuple[int, int, float]]
 ) -> tuple[np.ndarray, np.ndarray]:
     if dim < 1:
-        raise ValueError(f"dim must be >= 1, got {dim}")
+        raise ConfigurationError(f"dim must be >= 1, got {dim}")
     if len(groups) == 0:
-        raise ValueError("groups must not be empty")
+        raise ConfigurationError("groups must not be empty")
     bounds = np.empty((len(groups), 2), np.int64)
     weights = np.empty(len(groups), np.float64)
     expect = 0
     for g, group in enumerate(groups):
         if len(group) != 3:
-            raise ValueError(f"group {g} must be (start, stop, weight), got {group!r}")
+            raise ConfigurationError(f"group {g} must be (start, stop, weight), got {group!r}")
         a, b, w = group
         a = operator.index(a)
         b = operator.index(b)
         w = float(w)
         if a != expect or b <= a:
-            raise ValueError(
+            raise ConfigurationError(
                 f"groups must be contiguous, non-empty and in order starting at 0; group {g} "
                 f"is ({a}, {b}) but should start at {expect}"
             )
         if not (np.isfinite(w) and w > 0.0):
-            raise ValueError(f"group {g} weight must be finite and > 0, got {w}")
+            raise ConfigurationError(f"group {g} weight must be finite and > 0, got {w}")
         bounds[g] = (a, b)
         weights[g] = w
         expect = b
     if expect != dim:
-        raise ValueError(f"groups cover coordinates 0..{expect}, expected 0..{dim}")
+        raise ConfigurationError(f"groups cover coordinates 0..{expect}, expected 0..{dim}")
     return bounds, weights
 
 
@@ -664,11 +664,11 @@ class NearestIndex:
         capacity = max(1, operator.index(capacity))
         self._leaf_size = operator.index(leaf_size)
         if self._leaf_size < 1:
-            raise ValueError(f"leaf_size must be >= 1, got {leaf_size}")
+            raise ConfigurationError(f"leaf_size must be >= 1, got {leaf_size}")
         self._min_buffer = max(1, operator.index(min_buffer))
         self._rebuild_fraction = float(rebuild_fraction)
         if not (0.0 <= self._rebuild_fraction <= 1.0):
-            raise ValueError(f"rebuild_fraction must lie in [0, 1], got {rebuild_fraction}")
+            raise ConfigurationError(f"rebuild_fraction must lie in [0, 1], got {rebuild_fraction}")
         # weight of each coordinate (used to choose split axes)
         self._coord_w = np.empty(dim, np.float64)
         for (a, b), w in zip(self._groups, self._weights, strict=True):
@@ -828,10 +828,10 @@ class NearestIndex:
         slot = operator.index(slot)
         key = operator.index(key)
         if slot < 0:
-            raise ValueError(f"slot must be >= 0, got {slot}")
+            raise ConfigurationError(f"slot must be >= 0, got {slot}")
         p = np.ascontiguousarray(point, dtype=np.float64)
         if p.shape != (self._dim,):
-            raise ValueError(f"point must have shape ({self._dim},), got {p.shape}")
+            raise ConfigurationError(f"point must have shape ({self._dim},), got {p.shape}")
         if slot >= self._slot_key.shape[0]:
             self._grow_slots(slot + 1)
         if self._buf_n >= self._buf_meta.shape[0]:
@@ -850,8 +850,10 @@ class NearestIndex:
         )
         if r < 0:
             if r == _OCCUPIED:
-                raise ValueError(f"slot {slot} already holds an alive point; remove it first")
-            raise ValueError(f"point must be finite, got {p}")
+                raise ConfigurationError(
+                    f"slot {slot} already holds an alive point; remove it first"
+                )
+            raise ConfigurationError(f"point must be finite, got {p}")
         self._buf_n = r
         self._n_alive += 1
         if r > self._min_buffer:
@@ -877,28 +879,28 @@ class NearestIndex:
         """
         s = np.asarray(slots)
         if s.ndim != 1 or (s.size and not np.issubdtype(s.dtype, np.integer)):
-            raise ValueError("slots must be a 1-D integer array")
+            raise ConfigurationError("slots must be a 1-D integer array")
         s = s.astype(np.int64, copy=False)
         m = s.shape[0]
         p = np.ascontiguousarray(points, dtype=np.float64)
         if p.shape != (m, self._dim):
-            raise ValueError(f"points must have shape ({m}, {self._dim}), got {p.shape}")
+            raise ConfigurationError(f"points must have shape ({m}, {self._dim}), got {p.shape}")
         k = np.asarray(keys)
         if k.shape != (m,) or (m and not np.issubdtype(k.dtype, np.integer)):
-            raise ValueError(f"keys must be a 1-D integer array of length {m}")
+            raise ConfigurationError(f"keys must be a 1-D integer array of length {m}")
         k = k.astype(np.int64, copy=False)
         if m == 0:
             return
         if s.min() < 0:
-            raise ValueError("slots must be >= 0")
+            raise ConfigurationError("slots must be >= 0")
         if np.unique(s).shape[0] != m:
-            raise ValueError("slots must be distinct")
+            raise ConfigurationError("slots must be distinct")
         if not np.isfinite(p).all():
-            raise ValueError("points must be finite")
+            raise ConfigurationError("points must be finite")
         cap = self._slot_key.shape[0]
         inside = s[s < cap]
         if (self._slot_tree_pos[inside] >= 0).any() or (self._slot_buf_pos[inside] >= 0).any():
-            raise ValueError("some slots already hold alive points; remove them first")
+            raise ConfigurationError("some slots already hold alive points; remove them first")
         self._grow_slots(int(s.max()) + 1)
         self._grow_buffer(self._buf_n + m)
         self._buf_n = int(
@@ -927,7 +929,7 @@ class NearestIndex:
         """
         slot = operator.index(slot)
         if slot < 0 or slot >= self._slot_key.shape[0]:
-            raise KeyError(slot)
+            raise NotFoundError(slot)
         buf_n, in_tree = _remove_one(
             slot,
             self._slot_tree_pos,
@@ -940,7 +942,7 @@ class NearestIndex:
             self._buf_n,
         )
         if buf_n < 0:
-            raise KeyError(slot)
+            raise NotFoundError(slot)
         self._buf_n = buf_n
         self._tree_dead += in_tree
         self._n_alive -= 1
@@ -956,7 +958,7 @@ class NearestIndex:
         """
         s = np.asarray(slots)
         if s.ndim != 1 or (s.size and not np.issubdtype(s.dtype, np.integer)):
-            raise ValueError("slots must be a 1-D integer array")
+            raise ConfigurationError("slots must be a 1-D integer array")
         s = s.astype(np.int64, copy=False)
         m = s.shape[0]
         if m == 0:
@@ -964,12 +966,12 @@ class NearestIndex:
         cap = self._slot_key.shape[0]
         bad = (s < 0) | (s >= cap)
         if bad.any():
-            raise KeyError(int(s[bad][0]))
+            raise NotFoundError(int(s[bad][0]))
         dead = (self._slot_tree_pos[s] < 0) & (self._slot_buf_pos[s] < 0)
         if dead.any():
-            raise KeyError(int(s[dead][0]))
+            raise NotFoundError(int(s[dead][0]))
         if np.unique(s).shape[0] != m:
-            raise KeyError("slots must be distinct")
+            raise NotFoundError("slots must be distinct")
         buf_n, in_tree = _remove_batch(
             s,
             self._slot_tree_pos,
@@ -1020,7 +1022,7 @@ class NearestIndex:
             raise EmptyIndexError("nearest() on an empty NearestIndex")
         qa = np.ascontiguousarray(q, dtype=np.float64)
         if qa.shape != (self._dim,):
-            raise ValueError(f"query must have shape ({self._dim},), got {qa.shape}")
+            raise ConfigurationError(f"query must have shape ({self._dim},), got {qa.shape}")
         s = _nearest_one(
             qa,
             self._groups,
@@ -1035,7 +1037,7 @@ class NearestIndex:
             self._buf_n,
         )
         if s < 0:
-            raise ValueError(f"query must be finite, got {qa}")
+            raise ConfigurationError(f"query must be finite, got {qa}")
         return s
 
     def nearest_many(self, qs: np.ndarray) -> np.ndarray:
@@ -1061,7 +1063,7 @@ class NearestIndex:
             raise EmptyIndexError("nearest_many() on an empty NearestIndex")
         qa = np.ascontiguousarray(qs, dtype=np.float64)
         if qa.ndim != 2 or qa.shape[1] != self._dim:
-            raise ValueError(f"queries must have shape (m, {self._dim}), got {qa.shape}")
+            raise ConfigurationError(f"queries must have shape (m, {self._dim}), got {qa.shape}")
         out = _nearest_batch(
             qa,
             self._groups,
@@ -1076,7 +1078,7 @@ class NearestIndex:
             self._buf_n,
         )
         if out.shape[0] and out.min() < 0:
-            raise ValueError("queries must be finite")
+            raise ConfigurationError("queries must be finite")
         return out
 
     def key(self, slot: int) -> int:
@@ -1088,7 +1090,7 @@ class NearestIndex:
             If ``slot`` holds no alive point.
         """
         if slot not in self:
-            raise KeyError(slot)
+            raise NotFoundError(slot)
         return int(self._slot_key[slot])
 
     def point(self, slot: int) -> np.ndarray:
@@ -1100,5 +1102,5 @@ class NearestIndex:
             If ``slot`` holds no alive point.
         """
         if slot not in self:
-            raise KeyError(slot)
+            raise NotFoundError(slot)
         return self._slot_pts[slot].copy()

@@ -41,6 +41,7 @@ from numba import njit
 
 from mrptree.control.car import car_control
 from mrptree.control.quadrotor import quad_control
+from mrptree.errors import ConfigurationError
 from mrptree.models.car import car_rk4
 from mrptree.models.quadrotor import quad_rk4
 from mrptree.summary import SafetyCounts
@@ -222,7 +223,9 @@ class WorldSim:
         self.a_walk = math.exp(-self.dt / noise["walk_time_constant_s"])
         self.walk_model = str(noise.get("walk_model", "ou"))
         if self.walk_model not in WALK_MODELS:
-            raise ValueError(f"walk_model {self.walk_model!r}; allowed: {list(WALK_MODELS)}")
+            raise ConfigurationError(
+                f"walk_model {self.walk_model!r}; allowed: {list(WALK_MODELS)}"
+            )
         self.common = float(noise.get("common_mode_fraction", 0.0))
         self.seed = int(seed)
         self._gens = {

@@ -32,6 +32,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 
+from mrptree.errors import ConfigurationError
 from mrptree.viz.plots import (
     TREE_COLOR,
     UAV_COLOR,
@@ -49,7 +50,7 @@ TRAIL_S = 20.0
 def frame_count(duration_s: float, fps: float, speed: float) -> int:
     """Frames of an animation of a mission ``duration_s`` long (see the module docstring)."""
     if fps <= 0 or speed <= 0:
-        raise ValueError("fps and speed must be > 0")
+        raise ConfigurationError("fps and speed must be > 0")
     return int(np.floor(max(duration_s, 0.0) * fps / speed + 1e-9)) + 1
 
 
@@ -134,7 +135,7 @@ class MissionFrames:
     def pixel(self, x: float, y: float) -> tuple[int, int]:
         """(column, row) in a frame of the top-view point (x, y) in metres."""
         if self.three_d:
-            raise ValueError("pixel() is for the top view")
+            raise ConfigurationError("pixel() is for the top view")
         self.canvas.draw()
         px, py = self.ax.transData.transform((x, y))
         return int(round(px)), int(round(self.size_px[1] - py))
@@ -438,7 +439,7 @@ def write_animation(
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".mp4", ".gif"):
-        raise ValueError(f"{out}: the animation is written as .mp4 or .gif")
+        raise ConfigurationError(f"{out}: the animation is written as .mp4 or .gif")
     size = size_px or ((800, 640) if three_d else (640, 800))
     frames = MissionFrames(scenario, log, snaps, three_d=three_d, size_px=size)
     n = frame_count(float(frames.t[-1] - frames.t[0]), fps, speed)
