@@ -22,7 +22,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from mrptree.net.agentlog import read_agent_log
+from mrptree.net.agentlog import read_agent_log, read_snapshots
 from mrptree.net.launch import LaunchError, free_ports, launch, launch_options, parse_kill
 from mrptree.net.netcli import agent as agent_cmd
 from mrptree.net.netcli import launch as launch_cmd
@@ -98,11 +98,15 @@ def assert_equal_to_reference(out: Path, ref, sc) -> dict:
     want = json.loads(json.dumps(ref.summary.to_dict()))  # as summary.json has it
     for k in SUMMARY_KEYS:
         assert summary[k] == want[k], k
-    # the lead robot's tree snapshots (and the weighted best path drawn) are the in-process ones
+    # the lead robot's tree snapshots (and the weighted best path drawn) are the in-process ones:
+    # bit for bit in its own log (float64), and as run.npz stores them (float32)
+    lead = read_snapshots(out / f"robot{Team(sc).order[0]}")
+    assert [s["label"] for s in lead] == [s["label"] for s in ref.snapshots]
     assert [s["label"] for s in snaps] == [s["label"] for s in ref.snapshots]
-    for a, b in zip(snaps, ref.snapshots, strict=True):
-        assert np.array_equal(a["path"], b["path"]), a["label"]
-        assert np.array_equal(a["centres"], b["centres"]), a["label"]
+    for a, f, b in zip(lead, snaps, ref.snapshots, strict=True):
+        for k in ("path", "centres", "parents"):
+            assert np.array_equal(a[k], b[k]), (a["label"], k)
+            assert np.array_equal(f[k], b[k].astype(f[k].dtype)), (a["label"], k)
     return summary
 
 
