@@ -375,6 +375,7 @@ class AgentProcess:
             )
         self.sc, self.robot_id, self.opts, self.key = sc, robot_id, opts, key
         self.transport, self.stop_event = transport, stop
+        self._signalled = threading.Event()  # SIGTERM received (see _install_sigterm)
         self.install_signal_handlers = install_signal_handlers
         self.own_t0 = self.team0.team_index(robot_id)
         self.cycle_s = sc.timing.cycle_s
@@ -470,7 +471,10 @@ class AgentProcess:
             return None
 
         def on_term(signum: int, frame: Any) -> None:
-            raise KeyboardInterrupt(f"signal {signum}")
+            # a flag, not an exception: an exception raised here could land inside a compiled
+            # kernel (numba then reports a SystemError instead); the loop checks the flag at
+            # every tick and while it waits (:meth:`_check_stop`)
+            self._signalled.set()
 
         return signal.signal(signal.SIGTERM, on_term)
 
@@ -483,7 +487,7 @@ class AgentProcess:
 
     # -- small helpers --------------------------------------------------------------------------
     def _check_stop(self) -> None:
-        if self.stop_event is not None and self.stop_event.is_set():
+        if self._signalled.is_set() or (self.stop_event is not None and self.stop_event.is_set()):
             raise _Stop("interrupted")
         if self.opts.exit_with_parent and os.getppid() != self._ppid:
             raise _Stop("parent_gone")
