@@ -135,17 +135,7 @@ class SafetyMonitor:
 
     def observe(self, xA: np.ndarray, xG: np.ndarray, radA: np.ndarray, radG: np.ndarray) -> None:
         """One control step: true states (nA', 12), (nG', 5) and the robots' body radii."""
-        hits, viol, da, dg = collisions(
-            np.ascontiguousarray(xA, dtype=np.float64),
-            np.ascontiguousarray(xG, dtype=np.float64),
-            np.ascontiguousarray(radA, dtype=np.float64),
-            np.ascontiguousarray(radG, dtype=np.float64),
-            self._b3,
-            self._b2,
-            self._size,
-            self._rho[0],
-            self._rho[1],
-        )
+        hits, viol, da, dg = self._count(xA, xG, radA, radG)
         self.obstacle_steps += int(hits > 0)
         self.inter_robot_steps += int(viol > 0)
         self.min_sep_uav = min(self.min_sep_uav, float(da))
