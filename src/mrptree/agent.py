@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mrptree.errors import ConfigurationError, PlannerError
-from mrptree.mission import StagePlan, plan_stages
+from mrptree.mission import StagePlan, fit_slots, plan_stages
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
     FormationKernel,
@@ -53,6 +53,7 @@ from mrptree.planning.kernels import (
     formation_refs,
     refs_free,
     refs_free_mask,
+    reset_floors,
     start_floors,
     team_cycle,
 )
@@ -170,6 +171,8 @@ class Agent:
         self.removed: list[int] = []
         self._x0 = team.initial_states()
         self._hold = [Team.safety_reference(x) for x in self._x0]
+        self._anchor = np.zeros(0)
+        """Floors no reset of this stage may go below (see :meth:`_reset_root`)."""
         self._enter_stage(0, self._x0, tick=0)
         self.expand(pl.initial_samples)
         self.committed_fp = self.tree.fingerprint()
@@ -297,6 +300,8 @@ class Agent:
         return EuclideanHeuristic(st.goal_c, st.goal_r_tree)
 
     def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
+        mode = self.team.scenario.planner.slot_assignment
+        self.stages[si] = fit_slots(self.team, self.stages[si], team_x, mode)
         self.stage_index = si
         self._safety_refs = None
         self.ctx = self._stage_context(si)
@@ -437,7 +442,19 @@ class Agent:
                 return q
         return c
 
-    def _reset_root(self, team_x: list[np.ndarray], tick: int) -> None:
+    def _reset_root(
+        self, team_x: list[np.ndarray], tick: int, prev_floors: np.ndarray | None = None
+    ) -> None:
+        """Root the tree at the team state ``team_x`` (a formation centre with every slot
+        in W_free near the robots' best-fit centre).
+
+        Floors: fresh (:func:`start_floors`) when a stage begins or the team resyncs;
+        when the team resets while following a plan, never below ``prev_floors`` (the
+        floors of the node being followed) nor below the *anchor*, the highest floors
+        the resets of this stage have set (:func:`reset_floors`). A constraint measured
+        below them (noise) may then only move away, and such an excursion does not lower
+        the anchor: a sequence of noisy resets cannot walk a floor down.
+        """
         st = self.stage
         x = self._pack(team_x)
         pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
@@ -446,7 +463,13 @@ class Agent:
         h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
         ra, rg = st.formation.references(c, h)
         fl = np.empty(self.nf)
-        start_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, fl)
+        if prev_floors is None:
+            start_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, fl)
+            self._anchor = fl.copy()
+        else:
+            prev = np.maximum(prev_floors, self._anchor)
+            reset_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, prev, fl)
+            np.maximum(self._anchor, fl, out=self._anchor)
         self.tree.set_root(c, h, x, tick, self._k, float(self.cost_to_go(c)[0]), f=fl)
 
     # -- Alg. 1 ---------------------------------------------------------------------------
@@ -625,7 +648,17 @@ class Agent:
             out = np.empty((L, x_meas.size))
             r0A, r0G = self.node_refs(tree.root)
             bad = check_path(
-                x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size, self.tm, L, out
+                x_meas,
+                r0A,
+                r0G,
+                refsA,
+                refsG,
+                st.activeA.size,
+                st.activeG.size,
+                self.tm,
+                L,
+                np.maximum(tree.F[tree.root], self._anchor),
+                out,
             )
             if bad >= L:
                 return path
@@ -670,7 +703,7 @@ class Agent:
         after = list(team_x)
         for t, xs in zip(st.active, self._split(xn), strict=True):
             after[t] = xs
-        self._reset_root(after, tick + 1)
+        self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
         return ra, rg
 
     def _follow(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ into the obstacles (this is our addition to the paper's first-order model).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -103,6 +104,23 @@ class Formation:
             y = (np.asarray(pa) - self.bA).reshape(-1)
         c, *_ = np.linalg.lstsq(M, y, rcond=None)
         return np.clip(c, self.lo, self.hi)
+
+    def with_slots(
+        self, permA: np.ndarray, permG: np.ndarray, bG: np.ndarray | None = None
+    ) -> Formation:
+        """This formation with robot ``j`` of each type on slot ``perm[j]`` (and, when
+        given, the UGVs' slot offsets ``bG`` in the new order)."""
+        pa = np.asarray(permA, dtype=np.int64)
+        pg = np.asarray(permG, dtype=np.int64)
+        b = self.bG[pg] if bG is None else np.asarray(bG, dtype=np.float64)
+        return dataclasses.replace(
+            self,
+            SA=np.ascontiguousarray(self.SA[pa]),
+            bA=np.ascontiguousarray(self.bA[pa]),
+            yawA=np.ascontiguousarray(self.yawA[pa]),
+            SG=np.ascontiguousarray(self.SG[pg]),
+            bG=np.ascontiguousarray(b),
+        )
 
     def distance(self, c1: np.ndarray, c2: np.ndarray) -> float:
         """Eq. 20 between two centres."""

@@ -10,9 +10,10 @@ Stage decisions read only the tree root (shared by every robot), never local dat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from mrptree.formation import Formation, build_formation
 from mrptree.scenario import Scenario, Stage
@@ -112,6 +113,80 @@ def plan_stages(team: Team) -> list[StagePlan]:
             )
         )
     return out
+
+
+SLOT_MATCH_M = 0.3
+"""A robot this close to its slot (after the assignment) is already in formation."""
+
+
+def _assign(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Slot of each robot minimising the sum of squared distances (identity on ties)."""
+    n = pos.shape[0]
+    ident = np.arange(n)
+    if n < 2:
+        return ident
+    cost = np.sum((pos[:, None, :] - slots[None, :, :]) ** 2, axis=-1)
+    _, col = linear_sum_assignment(cost)
+    if cost[ident, col].sum() < cost[ident, ident].sum() - 1e-9:
+        return np.asarray(col, dtype=np.int64)
+    return ident
+
+
+def fit_slots(
+    team: Team, st: StagePlan, team_x: list[np.ndarray], mode: str = "adapt"
+) -> StagePlan:
+    """The stage's formation fitted to where its robots are when the stage begins.
+
+    ``mode``:
+
+    * ``"fixed"``: robot ``j`` of a type takes the ``j``-th slot of that type (the
+      declared order);
+    * ``"assign"``: the slots of each type are assigned by a minimum sum of squared
+      distances from the robots (``scipy.optimize.linear_sum_assignment``) at the
+      formation centre that best fits them, twice (centre, assignment, centre,
+      assignment). With squared distances the robots' straight lines to their slots do
+      not cross;
+    * ``"adapt"``: ``"assign"``, then, when a car is still more than
+      :data:`SLOT_MATCH_M` from its slot, the cars keep the shape they stand in
+      (their offsets from their centre become the ground slots) provided every pair of
+      them is at least its planning distance (rho + pair margin) apart and the shape is
+      no wider than the declared one plus the cars' rho: cars cannot slide sideways into
+      slots, and a ring started as two rings would otherwise have to form up in place.
+
+    Computed from the broadcast states ``team_x`` (shared data), so every robot fits
+    alike.
+    """
+    if mode == "fixed":
+        return st
+    f = st.formation
+    pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
+    pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
+    permA = np.arange(f.nA)
+    permG = np.arange(f.nG)
+    fitted = f
+    for _ in range(2):
+        c = fitted.centre_of(pa, pg)
+        ra, rg = f.references(c, 0.0)
+        permA = _assign(pa, ra[:, :3])
+        permG = _assign(pg, rg[:, :2])
+        fitted = f.with_slots(permA, permG)
+    if mode == "adapt" and f.nG >= 2:
+        c = fitted.centre_of(pa, pg)
+        _, rg = fitted.references(c, 0.0)
+        if float(np.max(np.linalg.norm(pg - rg[:, :2], axis=1))) > SLOT_MATCH_M:
+            off = pg - pg.mean(axis=0)
+            _, pm = team.margins()
+            idx = st.activeG
+            need = team.scenario.constraints.ugv_rho_m + pm[np.ix_(idx, idx)]
+            d = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)
+            iu = np.triu_indices(f.nG, 1)
+            wide = float(np.max(np.linalg.norm(off, axis=1)))
+            if np.all(d[iu] >= need[iu]) and wide <= f.radius + team.scenario.constraints.ugv_rho_m:
+                # ground slots: the cars' offsets from their mean (the centre, S = I)
+                fitted = replace(f.with_slots(permA, permG, bG=off), radius=max(f.radius, wide))
+    if fitted is f:
+        return st
+    return replace(st, formation=fitted)
 
 
 def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:

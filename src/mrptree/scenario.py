@@ -222,6 +222,11 @@ class Planner(_Strict):
     """Margins sized from uncertainty: obstacle margin + z * sigma_i, pair margin +
     z * sqrt(sigma_i^2 + sigma_j^2) (sigma: ``position_sigma_m``; 0 everywhere = the fixed
     margins)."""
+    slot_assignment: Literal["fixed", "assign", "adapt"] = "adapt"
+    """How robots take their formation slots when a stage begins: in declared order
+    (``fixed``), by the assignment of least squared distance (``assign``), or that and,
+    when the cars stand off their slots in a shape that keeps their pair margins, the
+    cars' own shape (``adapt``; see :func:`mrptree.mission.fit_slots`)."""
     reset_from: Literal["measured", "predicted"] = "measured"
     """State a safety reset roots the new tree at: the broadcast measurements, or the
     plan's prediction (always inside the margins; the correction h then closes the gap)."""

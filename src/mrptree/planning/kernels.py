@@ -207,26 +207,15 @@ def _first_floor(cur, hard, tol):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compiled
-    """Constraint floors for a plan that starts from a *measured* state.
-
-    Layout of ``out``: the ``nA + nG + 3`` state slacks of :func:`team_slack`, then the
-    ``nA + nG`` reference slacks of :func:`ref_slack`. A constraint met at the start has
-    floor 0 (the ordinary constraint). One that is violated (a root measured inside a
-    margin because of noise, wind or braking) is *relaxed*: its floor sits
-    ``RATCHET_TOLERANCE_M`` below its slack, never below the hard floor unless it is
-    already there. See :func:`ratchet_ok` for how floors evolve along a plan.
-    """
-    nS = nA + nG + 3
-    posA = np.empty((nA, 3))
-    posG = np.empty((nG, 2))
-    cur = np.empty(nS)
-    team_slack(x0, nA, nG, tm, posA, posG, cur)
+def hard_floors(nA, nG, tm, out):  # pragma: no cover - compiled
+    """The absolute floor of every constraint (layout of :func:`start_floors`): a body
+    :data:`HARD_CLEARANCE_M` from an obstacle, a pair :data:`HARD_PAIR_FRACTION` * rho
+    apart (with sized margins, the smallest sized pair margin of each kind of pair), a
+    reference on the body radius."""
     pm = tm.pair_margin
-    tol = RATCHET_TOLERANCE_M
     for i in range(nA + nG):
         mi = tm.marginA[i] if i < nA else tm.marginG[i - nA]
-        out[i] = _first_floor(cur[i], -mi + HARD_CLEARANCE_M, tol)
+        out[i] = -mi + HARD_CLEARANCE_M
     for q in range(3):
         if q == 0:
             rho = tm.rho_uav - pm
@@ -244,15 +233,74 @@ def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compile
                 pq = pm + tm.z * _min_pair_sigma(tm.sigG, tm.sigG, True)
             else:
                 pq = pm + tm.z * _min_pair_sigma(tm.sigA, tm.sigG, False)
-        out[nA + nG + q] = _first_floor(
-            cur[nA + nG + q], -pq - (1.0 - HARD_PAIR_FRACTION) * rho, tol
-        )
-    rcur = np.empty(nA + nG)
-    ref_slack(refA, refG, tm, rcur)
+        out[nA + nG + q] = -pq - (1.0 - HARD_PAIR_FRACTION) * rho
+    nS = nA + nG + 3
     for i in range(nA + nG):
         # references are virtual targets: their hard floor is the body radius
-        mi = tm.marginA[i] if i < nA else tm.marginG[i - nA]
-        out[nS + i] = _first_floor(rcur[i], -mi, tol)
+        out[nS + i] = -(tm.marginA[i] if i < nA else tm.marginG[i - nA])
+
+
+@njit(cache=True)
+def _slacks(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compiled
+    """State slacks (:func:`team_slack`) then reference slacks (:func:`ref_slack`)."""
+    nS = nA + nG + 3
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    cur = np.empty(nS)
+    team_slack(x0, nA, nG, tm, posA, posG, cur)
+    rcur = np.empty(nA + nG)
+    ref_slack(refA, refG, tm, rcur)
+    for i in range(nS):
+        out[i] = cur[i]
+    for i in range(nA + nG):
+        out[nS + i] = rcur[i]
+
+
+@njit(cache=True)
+def start_floors(x0, refA, refG, nA, nG, tm, out):  # pragma: no cover - compiled
+    """Constraint floors for a plan that starts from a *measured* state.
+
+    Layout of ``out``: the ``nA + nG + 3`` state slacks of :func:`team_slack`, then the
+    ``nA + nG`` reference slacks of :func:`ref_slack`. A constraint met at the start has
+    floor 0 (the ordinary constraint). One that is violated (a root measured inside a
+    margin because of noise, wind or braking) is *relaxed*: its floor sits
+    ``RATCHET_TOLERANCE_M`` below its slack, never below the hard floor
+    (:func:`hard_floors`) unless it is already there. See :func:`ratchet_ok` for how
+    floors evolve along a plan.
+    """
+    cur = np.empty(out.shape[0])
+    _slacks(x0, refA, refG, nA, nG, tm, cur)
+    hard = np.empty(out.shape[0])
+    hard_floors(nA, nG, tm, hard)
+    for i in range(out.shape[0]):
+        out[i] = _first_floor(cur[i], hard[i], RATCHET_TOLERANCE_M)
+
+
+@njit(cache=True)
+def reset_floors(x0, refA, refG, nA, nG, tm, prev, out):  # pragma: no cover - compiled
+    """Floors of a root reset while the team follows a plan (the safety action's reset).
+
+    :func:`start_floors` of the measured state, but never below ``prev``, the floors the
+    team was held to (the followed node's, and the stage's anchor, see
+    :meth:`mrptree.agent.Agent._reset_root`): a reset from a noisy state may not relax a
+    constraint that the plans kept. A constraint measured below its previous floor
+    (measurement noise, tracking error) gets its slack as floor, so that from there it
+    may only move away (:func:`ratchet_ok` raises the floor once it has), but never
+    below its hard floor (:func:`hard_floors`) unless ``prev`` already was: a root
+    measured below the hard floor then has no plan, the team holds the safety action,
+    and no sequence of noisy resets walks a constraint below its hard floor.
+    """
+    start_floors(x0, refA, refG, nA, nG, tm, out)
+    cur = np.empty(out.shape[0])
+    _slacks(x0, refA, refG, nA, nG, tm, cur)
+    hard = np.empty(out.shape[0])
+    hard_floors(nA, nG, tm, hard)
+    for i in range(out.shape[0]):
+        if cur[i] >= prev[i]:
+            if prev[i] > out[i]:
+                out[i] = prev[i]
+        else:
+            out[i] = max(cur[i], min(hard[i], prev[i]))
 
 
 @njit(cache=True)
@@ -546,7 +594,11 @@ def expand_segment(c0, h0, x0, f0, s, fk, tm, eps, buf):  # pragma: no cover - c
     turning toward the sample with curvature at most ``1 / turn_radius`` (x, y are the
     centre's first two coordinates, as in the ground formations); when driving forward
     gives no node, the segment backs up instead (speed limit ``fk.reverse_speed``), like a
-    car manoeuvring out of a dead end. Every cycle the team is propagated in closed loop
+    car manoeuvring out of a dead end; a sample behind the cars (more than 90 degrees
+    off their heading) on which driving forward is stopped short (infeasible) without
+    getting closer is also tried backing up, and the segment that ends closer to it is
+    kept (a formation facing a wall backs out of it). Every cycle the team is propagated
+    in closed loop
     (w = 0) and, if feasible and the references are in W_free (against the parent's
     floors ``f0``, see :func:`ratchet_ok`), a node (centre, heading, team state, floors)
     is written. Stops at the first infeasible step, when the centre reaches the sample
@@ -555,20 +607,52 @@ def expand_segment(c0, h0, x0, f0, s, fk, tm, eps, buf):  # pragma: no cover - c
     safety action is feasible (:func:`safe_stop`).
     """
     m = _segment(c0, h0, x0, f0, s, fk, tm, False, eps, buf)
-    if m == 0 and fk.SG.shape[0] > 0 and fk.turn_radius > 0.0 and fk.reverse_speed > 0.0:
-        m = _segment(c0, h0, x0, f0, s, fk, tm, True, eps, buf)
+    if not (fk.SG.shape[0] > 0 and fk.turn_radius > 0.0 and fk.reverse_speed > 0.0):
+        return m
+    if m == 0:
+        return _segment(c0, h0, x0, f0, s, fk, tm, True, eps, buf)
+    # blocked on the way to a sample behind the cars (driving forward it would first
+    # turn through whatever is ahead, e.g. a wall, and was stopped short without getting
+    # closer): backing up may do better
+    d0 = _dist(c0, s)
+    d_fwd = _dist(buf.C[m - 1], s)
+    blocked = m < buf.C.shape[0] and d_fwd > eps
+    gd = (buf.C[m - 1, 0] - fk.goal_c[0]) ** 2 + (buf.C[m - 1, 1] - fk.goal_c[1]) ** 2
+    if not blocked or gd <= fk.goal_r * fk.goal_r or d_fwd < d0:
+        return m
+    if math.cos(math.atan2(s[1] - c0[1], s[0] - c0[0]) - h0) >= 0.0:
+        return m
+    keep_c = buf.C[:m].copy()
+    keep_h = buf.H[:m].copy()
+    keep_x = buf.X[:m].copy()
+    keep_f = buf.F[:m].copy()
+    mr = _segment(c0, h0, x0, f0, s, fk, tm, True, eps, buf)
+    if mr > 0 and _dist(buf.C[mr - 1], s) < d_fwd:
+        return mr
+    buf.C[:m] = keep_c
+    buf.H[:m] = keep_h
+    buf.X[:m] = keep_x
+    buf.F[:m] = keep_f
     return m
 
 
 @njit(cache=True)
+def _dist(c, s):  # pragma: no cover - compiled
+    d = 0.0
+    for i in range(s.shape[0]):
+        d += (s[i] - c[i]) ** 2
+    return math.sqrt(d)
+
+
+@njit(cache=True)
 def check_path(
-    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, out_states
+    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, root_floors, out_states
 ):  # pragma: no cover - compiled
     """Lazy check: propagate the measured team along given references (n_steps cycles).
 
     Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
-    Floors start from the measured state and the root's references
-    (:func:`start_floors`).
+    Floors start from the measured state and the root's references, never below the
+    root node's floors ``root_floors`` (:func:`reset_floors`).
     """
     nS = nA + nG + 3
     posA = np.empty((nA, 3))
@@ -577,7 +661,7 @@ def check_path(
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     floor = np.empty(nS + nA + nG)
-    start_floors(x0, ref0A, ref0G, nA, nG, tm, floor)
+    reset_floors(x0, ref0A, ref0G, nA, nG, tm, root_floors, floor)
     sfloor = floor[:nS]
     rfloor = floor[nS:]
     rcur = np.empty(nA + nG)

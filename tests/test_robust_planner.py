@@ -1,0 +1,251 @@
+"""Planner behaviour on layouts nobody tuned for (issue 11): cars backing out of a tight
+start, slots assigned and fitted to where the robots are, and constraint floors that
+repeated resets from noisy states cannot erode."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+import tomllib
+
+from mrptree.agent import EPS_SAMPLE_M, Agent
+from mrptree.mission import SLOT_MATCH_M, fit_slots, plan_stages
+from mrptree.planning.kernels import (
+    HARD_PAIR_FRACTION,
+    RATCHET_TOLERANCE_M,
+    expand_segment,
+    hard_floors,
+    reset_floors,
+    start_floors,
+    team_slack,
+)
+from mrptree.scenario import parse_scenario
+from mrptree.team import Team
+
+
+def _bundled() -> dict:
+    text = (resources.files("mrptree") / "data/scenarios/sar_1uav_4ugv.toml").read_text()
+    return tomllib.loads(text)
+
+
+def _cars(starts, yaw, radius, goal, extra_obstacles=(), noise=None, **planner):
+    """A UGV-only, one-stage scenario from the bundled one (same world and settings)."""
+    d = _bundled()
+    d["name"] = "cars"
+    d["groups"] = [dict(g, radius_m=radius) for g in d["groups"] if g["type"] == "ugv"]
+    d["workspace"]["obstacles"] += [dict(min_m=list(a), max_m=list(b)) for a, b in extra_obstacles]
+    d["robots"] = [
+        {"name": f"ugv{i}", "type": "ugv", "group": "ground", "start": list(p), "yaw_rad": yaw}
+        for i, p in enumerate(starts)
+    ]
+    d["mission"] = {
+        "stages": [
+            {
+                "name": "go",
+                "groups": ["ground"],
+                "formation": "separate",
+                "goal": {"center_m": list(goal), "radius_m": 5.0},
+            }
+        ]
+    }
+    if noise is not None:
+        d["noise"] = noise
+    d["planner"].update(planner)
+    return parse_scenario(d, "<test>")
+
+
+def _ring(c, r, n, phase=0.0):
+    return [
+        (
+            c[0] + r * math.cos(phase + 2 * math.pi * i / n),
+            c[1] + r * math.sin(phase + 2 * math.pi * i / n),
+        )
+        for i in range(n)
+    ]
+
+
+# -- tight starts ------------------------------------------------------------------------
+
+
+@pytest.mark.timeout(300)
+def test_cars_facing_a_wall_back_out_toward_a_goal_behind_them():
+    """Four cars facing north, the top one 2 m from a wall, the goal to the south: a
+    segment toward a sample behind them backs up (heading kept) instead of turning
+    through the wall, and the tree grows away from the wall."""
+    c = (15.0, 32.0)
+    sc = _cars(
+        _ring(c, 2.0, 4, math.pi / 2),
+        math.pi / 2,
+        2.0,
+        (6.0, 6.0),
+        extra_obstacles=[((10.0, 36.0, 0.0), (20.0, 37.0, 3.0))],
+        noise={"profile": "none"},
+        initial_samples=0,
+    )
+    a = Agent(Team(sc), None)
+    st = a.stage
+    t = a.tree
+    c0 = t.C[t.root].copy()
+    h0 = float(t.H[t.root])
+    x0 = t.X[t.root].copy()
+    ra, rg = st.formation.references(c0, h0)
+    fl = np.empty(a.nf)
+    start_floors(x0, ra, rg, st.activeA.size, st.activeG.size, a.tm, fl)
+    s = c0 + np.array([0.0, -4.0])
+    m = expand_segment(c0, h0, x0, fl, s, a.ctx.fk, a.tm, EPS_SAMPLE_M, a.ctx.buf)
+    assert m > 0
+    end = a.ctx.buf.C[m - 1]
+    assert np.linalg.norm(end - s) < np.linalg.norm(c0 - s) - 1.0
+    dh = np.arctan2(np.sin(a.ctx.buf.H[:m] - h0), np.cos(a.ctx.buf.H[:m] - h0))
+    assert np.max(np.abs(dh)) < 0.3  # backed up: the cars still face the wall
+    a.expand(1500)
+    assert float(np.min(a.tree.C[: a.tree.n, 1])) < c[1] - 3.0
+
+
+# -- slots --------------------------------------------------------------------------------
+
+
+def _seg_cross(p1, p2, q1, q2) -> bool:
+    def orient(a, b, c):
+        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    return (
+        orient(p1, p2, q1) * orient(p1, p2, q2) < 0 and orient(q1, q2, p1) * orient(q1, q2, p2) < 0
+    )
+
+
+def _stage(sc, starts):
+    team = Team(sc)
+    st = plan_stages(team)[0]
+    x = team.initial_states()
+    return team, st, x
+
+
+@pytest.mark.timeout(120)
+def test_slots_are_assigned_to_the_nearest_robots_not_in_declared_order():
+    c = (15.0, 30.0)
+    starts = _ring(c, 2.0, 4, math.pi)  # robot i stands on slot i + 2 (mod 4)
+    sc = _cars(starts, 0.0, 2.0, (6.0, 6.0))
+    team, st, x = _stage(sc, starts)
+    pos = np.array([xi[:2] for xi in x])
+    for mode, far in (("fixed", True), ("assign", False), ("adapt", False)):
+        f = fit_slots(team, st, x, mode).formation
+        _, rg = f.references(f.centre_of(np.zeros((0, 3)), pos), 0.0)
+        dev = np.linalg.norm(rg[:, :2] - pos, axis=1)
+        assert (dev.max() > 3.0) if far else (dev.max() < 1e-6), mode
+
+
+@pytest.mark.timeout(120)
+def test_assigned_paths_to_the_slots_do_not_cross():
+    rng = np.random.default_rng(7)
+    done = 0
+    while done < 20:
+        p = rng.uniform([17.0, 27.0], [25.0, 35.0], size=(6, 2))
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + 9.0 * np.eye(6)
+        if d.min() < 1.3:
+            continue
+        done += 1
+        starts = [tuple(q) for q in p]
+        sc = _cars(starts, 0.0, 3.0, (6.0, 6.0))
+        team, st, x = _stage(sc, starts)
+        f = fit_slots(team, st, x, "assign").formation
+        pos = np.array([xi[:2] for xi in x])
+        _, rg = f.references(f.centre_of(np.zeros((0, 3)), pos), 0.0)
+        for i in range(6):
+            for j in range(i + 1, 6):
+                assert not _seg_cross(pos[i], rg[i, :2], pos[j], rg[j, :2])
+
+
+@pytest.mark.timeout(120)
+def test_cars_started_as_two_rings_keep_their_shape_when_it_keeps_the_margins():
+    """Nine cars of one 3.2 m circle started on rings of 1.4 and 3.2 m: the formation
+    adapts to where they stand (pairs >= rho + pair margin); when the shape breaks the
+    margins it does not (the declared slots, assigned)."""
+    c = (20.0, 32.0)
+    starts = _ring(c, 1.4, 3, 0.3) + _ring(c, 3.2, 6)
+    sc = _cars(starts, -2.35, 3.2, (6.0, 6.0))
+    team, st, x = _stage(sc, starts)
+    pos = np.array([xi[:2] for xi in x])
+    f = fit_slots(team, st, x, "adapt").formation
+    _, rg = f.references(f.centre_of(np.zeros((0, 3)), pos), 0.0)
+    assert np.max(np.linalg.norm(rg[:, :2] - pos, axis=1)) < 1e-9
+    g = fit_slots(team, st, x, "assign").formation
+    _, rg2 = g.references(g.centre_of(np.zeros((0, 3)), pos), 0.0)
+    assert np.max(np.linalg.norm(rg2[:, :2] - pos, axis=1)) > SLOT_MATCH_M
+    tight = _ring(c, 0.8, 3, 0.3) + _ring(c, 3.2, 6)  # inner pairs 1.39 m < 1.8 m
+    sc2 = _cars(tight, -2.35, 3.2, (6.0, 6.0))
+    team2, st2, x2 = _stage(sc2, tight)
+    f2 = fit_slots(team2, st2, x2, "adapt").formation
+    np.testing.assert_allclose(np.sort(np.linalg.norm(f2.bG, axis=1)), 3.2, atol=1e-9)
+
+
+# -- floors --------------------------------------------------------------------------------
+
+
+def _floors_case(sep):
+    c = (15.0, 30.0)
+    starts = [(c[0] - sep / 2, c[1]), (c[0] + sep / 2, c[1])]
+    sc = _cars(starts, 0.0, sep / 2, (6.0, 6.0), noise={"profile": "none"}, initial_samples=0)
+    return Agent(Team(sc), None)
+
+
+@pytest.mark.timeout(120)
+def test_reset_floors_never_below_the_floors_they_carry():
+    """reset_floors >= the carried floor where the state still meets it, and = the slack
+    (only move away) where the state is below it; the hard floor is never crossed."""
+    rng = np.random.default_rng(3)
+    a = _floors_case(1.5)  # rho + pair margin = 1.8 m: the pair is relaxed
+    st = a.stage
+    nA, nG = st.activeA.size, st.activeG.size
+    x_root = a.tree.X[a.tree.root].copy()
+    ra, rg = a.node_refs(a.tree.root)
+    prev = a.tree.F[a.tree.root].copy()
+    nS = nA + nG + 3
+    posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
+    hard = np.empty_like(prev)
+    hard_floors(nA, nG, a.tm, hard)
+    for _ in range(200):
+        x = x_root.copy()
+        x[[0, 1, 5, 6]] += rng.normal(0.0, 0.1, 4)
+        out = np.empty_like(prev)
+        reset_floors(x, ra, rg, nA, nG, a.tm, prev, out)
+        cur = np.empty(nS)
+        team_slack(x, nA, nG, a.tm, posA, posG, cur)
+        for i in range(nS):
+            if cur[i] >= prev[i]:
+                assert out[i] >= prev[i]
+            else:
+                assert out[i] == max(cur[i], min(hard[i], prev[i]))
+        prev = out
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("noise_m", [0.0, 0.05, 0.1])
+def test_repeated_noisy_resets_do_not_walk_a_pair_floor_down(noise_m):
+    """A pair started inside its margin (1.5 m, rho + pair margin 1.8 m), reset 300
+    times; before each reset the pair is put where the floors let a plan take it (its
+    floor, the worst case) and measured with noise. The separation plans may reach never
+    falls more than the ratchet tolerance plus the noise below where it started (with the
+    floors of a fresh start at every reset it walks down to the hard floor, 0.96 m)."""
+    a = _floors_case(1.5)
+    rng = np.random.default_rng(11)
+    st = a.stage
+    need = a.team.scenario.constraints.ugv_rho_m + a.team.scenario.constraints.pair_margin_m
+    q = st.activeA.size + st.activeG.size + 1  # the UGV-pair slack
+    x0 = [x.copy() for x in a._x0]
+    mid = 0.5 * (x0[0][:2] + x0[1][:2])
+    lowest = np.inf
+    for tick in range(1, 301):
+        floor = a.tree.F[a.tree.root][q]  # what plans from the root are held to
+        sep = need + floor  # the closest a plan from this root may bring the pair
+        lowest = min(lowest, sep)
+        meas = [x.copy() for x in x0]
+        meas[0][:2] = mid - np.array([sep / 2, 0.0]) + rng.normal(0.0, noise_m, 2)
+        meas[1][:2] = mid + np.array([sep / 2, 0.0]) + rng.normal(0.0, noise_m, 2)
+        a._reset_root(meas, tick, prev_floors=a.tree.F[a.tree.root].copy())
+    assert lowest >= HARD_PAIR_FRACTION * a.team.scenario.constraints.ugv_rho_m - 1e-9
+    if noise_m == 0.0:
+        assert lowest >= 1.5 - RATCHET_TOLERANCE_M - 1e-9
