@@ -213,7 +213,7 @@ def run(
         view_3d(sc, res.log, out / "view_3d.png", title)
     if animate:
         _animate(runner.scenario, res.log, res.snapshots, out / "mission.mp4", 10.0, 2.0, False)
-    console.print(one_line_result(s, str(out)), highlight=False)
+    console.print(one_line_result(s, str(out)), highlight=False, soft_wrap=True)
     raise typer.Exit(0 if s.mission_complete else 1)
 
 
@@ -372,23 +372,34 @@ def export(
     console.print(str(out), highlight=False)
 
 
+def _value(x: object, unit: str = "") -> str:
+    """A summary value for the one-line result (``n/a`` where there is none)."""
+    return "n/a" if x is None else f"{x}{unit}"
+
+
+def mission_status(s) -> str:
+    """``mission complete in 66.0 s`` or ``mission NOT complete: <failure reason>``."""
+    if s.mission_complete:
+        return f"mission complete in {_value(s.completion_time_s, ' s')}"
+    return f"mission NOT complete: {s.failure_reason or s.end_reason}"
+
+
 def one_line_result(s, where: str) -> str:
-    """The line ``mrptree run`` and ``mrptree launch`` print at the end of a run."""
+    """The line ``mrptree run`` prints at the end of a run (never the text ``None``)."""
     stages = ", ".join(
         f"{st.name} {'not reached' if st.reached_at_s is None else f'{st.reached_at_s} s'}"
         for st in s.stages
     )
-    status = (
-        f"[green]mission complete[/] in {s.completion_time_s} s"
-        if s.mission_complete
-        else f"[red]mission NOT complete[/] ({s.end_reason} after {s.cycles} cycles)"
-    )
+    from rich.markup import escape
+
+    status = escape(mission_status(s))
+    status = f"[green]{status}[/]" if s.mission_complete else f"[red]{status}[/]"
     c = s.collisions
     return (
-        f"{status} ({stages}); contacts {c.obstacle}, G violations {c.inter_robot}, "
-        f"min separation {s.min_separation_m} m, safety actions {s.safety_actions}, "
-        f"prediction error {s.mean_prediction_error_m} m, fingerprint mismatches "
-        f"{s.network.fingerprint_mismatches} -> {where}"
+        f"{status} ({escape(stages)}); contacts {c.obstacle}, G violations {c.inter_robot}, "
+        f"min separation {_value(s.min_separation_m, ' m')}, safety actions "
+        f"{_value(s.safety_actions)}, prediction error {_value(s.mean_prediction_error_m, ' m')}, "
+        f"fingerprint mismatches {s.network.fingerprint_mismatches} -> {escape(where)}"
     )
 
 

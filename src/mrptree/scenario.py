@@ -61,11 +61,22 @@ class Workspace(_Strict):
 
 
 class Timing(_Strict):
+    model_config = ConfigDict(
+        extra="forbid", allow_inf_nan=False, frozen=True, use_attribute_docstrings=True
+    )
+
     cycle_s: PosFloat = 0.1
     """Planner/communication cycle Delta T (paper: 0.1 s, 10 Hz)."""
     control_dt_s: PosFloat = 0.02
     """Inner-loop control and integration step; must divide cycle_s."""
     max_duration_s: PosFloat = 300.0
+    stall_s: NonNegFloat | None = 60.0
+    """A run ends early, not complete (``failure_reason`` "stalled: ..."), when the team has
+    made no progress toward the stage goal for this long (s; 0 or null: never). Progress: the
+    planner's cost-to-go of the executed plan's formation centre falls ``stall_progress_m``
+    below its value at the last progress; a new stage restarts the clock."""
+    stall_progress_m: PosFloat = 0.5
+    """The least decrease of the cost-to-go (m) that counts as progress (see ``stall_s``)."""
 
     @model_validator(mode="after")
     def _divides(self) -> Timing:

@@ -141,7 +141,11 @@ class RunSummary:
     mission_complete: bool
     completion_time_s: float | None
     end_reason: str
-    """``complete``, ``max_duration``, or how a launched run ended otherwise."""
+    """``complete``, ``max_duration``, ``stalled``, or how a launched run ended otherwise."""
+    failure_reason: str | None
+    """Why the mission is not complete, in words (None when it is): ``stalled: no progress
+    toward stage 'rescue' goal for 60.0 s (...)``, ``timeout: stage 'rescue' not reached in
+    300.0 s (8.1 m to go)``, ... (:meth:`mrptree.tick.ProgressWatch.failure_reason`)."""
     stages: tuple[StageSummary, ...]
     collisions: Collisions
     min_separation_m: float | None
@@ -242,6 +246,7 @@ def build_summary(
     log: Mapping[str, np.ndarray],
     complete_tick: int | None,
     end_reason: str,
+    failure_reason: str | None,
     tree_reached: Mapping[int, int],
     stage_reached: Mapping[int, int],
     safety: SafetyCounts,
@@ -257,7 +262,9 @@ def build_summary(
 
     ``log`` is in the :mod:`mrptree.runlog` layout and must have ``plan_ms`` and ``expand_ms``
     next to ``cycle_ms`` (0 where nothing ran); ``tree_reached``/``stage_reached`` map a stage
-    index to a tick; ``fingerprint`` is the lead agent's final committed tree.
+    index to a tick; ``fingerprint`` is the lead agent's final committed tree;
+    ``failure_reason`` says why a run that is not complete ended (ignored for a complete one;
+    ``end_reason`` where it is empty).
     """
     sc = scenario
     cycle_s = sc.timing.cycle_s
@@ -277,6 +284,7 @@ def build_summary(
         mission_complete=complete_tick is not None,
         completion_time_s=None if complete_tick is None else round(complete_tick * cycle_s, 3),
         end_reason=end_reason,
+        failure_reason=None if complete_tick is not None else (failure_reason or end_reason),
         stages=_stages([s.name for s in sc.mission.stages], tree_reached, stage_reached, cycle_s),
         collisions=Collisions(
             obstacle=int(safety.obstacle_steps), inter_robot=int(safety.inter_robot_steps)

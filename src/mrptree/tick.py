@@ -18,7 +18,8 @@ planner) and does, every tick, what both the in-process
    tick keeps its older, smaller k instead of dropping out of the minimum, which would lift
    k_team above the team's true minimum), then the completion check (the plan has arrived and
    every robot's state of this tick, as received, is in the last goal region; a missing report
-   cannot confirm completion) and the snapshots (:class:`Snapshotter`).
+   cannot confirm completion), the stall check (:class:`ProgressWatch`) and the snapshots
+   (:class:`Snapshotter`).
 
 What is logged and how the reference reaches the body differ between the paths and stay
 with them; the summary of a run is built by :func:`mrptree.summary.build_summary` for both.
@@ -26,6 +27,7 @@ with them; the summary of a run is built by :func:`mrptree.summary.build_summary
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
@@ -35,7 +37,14 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from mrptree.agent import Agent, CycleResult
 
-__all__ = ["Snapshotter", "StateReport", "TickCore", "TickOutcome", "tree_snapshot"]
+__all__ = [
+    "ProgressWatch",
+    "Snapshotter",
+    "StateReport",
+    "TickCore",
+    "TickOutcome",
+    "tree_snapshot",
+]
 
 Snapshot = dict[str, Any]
 """A tree snapshot in the :mod:`mrptree.runlog` layout: ``tick``, ``t_s``, ``label``,
@@ -107,6 +116,120 @@ class Snapshotter:
         self.take(tick, "mission complete" if complete else "end of run")
 
 
+def _to_go(v: float) -> str:
+    """A progress value as text (the geodesic field adds ``UNREACHABLE_COST`` where no free
+    path for the formation joins the centre to the goal: then the straight-line rest)."""
+    from mrptree.planning.heuristic import UNREACHABLE_COST
+
+    if v >= UNREACHABLE_COST:
+        return f"{v - UNREACHABLE_COST:.1f} m to go in a straight line, no free path"
+    return f"{v:.1f} m to go"
+
+
+class ProgressWatch:
+    """Whether the team still makes progress toward the stage goal; the reason a run failed.
+
+    Progress is measured, every tick, by the planner's own cost-to-go (``planner.heuristic``:
+    around obstacles for ``geodesic``) of the tree root's formation centre, i.e. of the plan
+    the team executes: it is shared by every robot (determinism rule 3), so every agent of a
+    team decides a stall at the same tick. Once the plan has arrived at the last goal, it is
+    the distance of the farthest robot outside the last goal region, from the states the
+    agent has (as for the completion check: under loss, the agents' views may differ by a tick;
+    the first agent that ends tells the others, :mod:`mrptree.net.agent_proc`).
+
+    A *phase* is a stage, plus the wait for every robot after the plan has arrived; a new
+    phase (and a change of the team) restarts the clock. The team makes progress when the
+    value falls ``min_gain_m`` below its value at the last progress; a phase without progress
+    for ``stall_s`` is a stall (``stall_s`` None or 0: never).
+
+    Parameters
+    ----------
+    stage_names : the mission's stage names, in order
+    cycle_s : Delta T (s)
+    stall_s : float or None
+        ``timing.stall_s`` of the scenario.
+    min_gain_m : float
+        ``timing.stall_progress_m`` of the scenario.
+    """
+
+    def __init__(
+        self, stage_names: list[str], cycle_s: float, stall_s: float | None, min_gain_m: float
+    ) -> None:
+        self.names = list(stage_names)
+        self.cycle_s = float(cycle_s)
+        self.stall_s = float(stall_s) if stall_s else None
+        self.stall_ticks = (
+            None if self.stall_s is None else max(1, round(self.stall_s / self.cycle_s))
+        )
+        self.min_gain = float(min_gain_m)
+        self.phase: tuple[int, bool] | None = None
+        """(stage index, plan arrived) of the last observation."""
+        self.last = math.inf
+        self.best = math.inf
+        """The smallest value of the current phase."""
+        self._anchor = math.inf
+        self._anchor_tick = -1
+        self.stalled_at: int | None = None
+        """The first tick a stall was decided at (None: no stall)."""
+
+    def restart(self) -> None:
+        """Restart the clock at the next observation (e.g. the team changed)."""
+        self.phase = None
+
+    def observe(self, tick: int, stage: int, arrived: bool, to_go: float) -> bool:
+        """The value of ``tick``; True when the team has made no progress for ``stall_s``."""
+        phase = (int(stage), bool(arrived))
+        v = float(to_go)
+        self.last = v
+        if phase != self.phase:
+            self.phase = phase
+            self.best = self._anchor = v
+            self._anchor_tick = tick
+            return False
+        self.best = min(self.best, v)
+        if v <= self._anchor - self.min_gain:
+            self._anchor, self._anchor_tick = v, tick
+        if self.stall_ticks is not None and tick - self._anchor_tick >= self.stall_ticks:
+            if self.stalled_at is None:
+                self.stalled_at = tick
+            return True
+        return False
+
+    def _goal(self) -> str:
+        si, arrived = self.phase if self.phase is not None else (0, False)
+        name = self.names[si]
+        return f"stage {name!r} goal region (every robot)" if arrived else f"stage {name!r} goal"
+
+    def failure_reason(self, end_reason: str, duration_s: float) -> str | None:
+        """Why a run that ended with ``end_reason`` is not complete (None: it is).
+
+        ``duration_s`` is the run's ``max_duration_s``; the text never contains ``None``.
+        """
+        if end_reason == "complete":
+            return None
+        if end_reason == "stalled":
+            at = (
+                ""
+                if self.stalled_at is None
+                else f"; stopped at t={self.stalled_at * self.cycle_s:.1f} s"
+            )
+            return (
+                f"stalled: no progress toward {self._goal()} for {self.stall_s or 0.0:.1f} s "
+                f"(best {_to_go(self.best)}{at})"
+            )
+        si, arrived = self.phase if self.phase is not None else (0, False)
+        if math.isinf(self.last):
+            where = "before the first tick"
+        elif arrived:
+            where = f"not every robot inside stage {self.names[si]!r} goal region"
+        else:
+            where = f"stage {self.names[si]!r} not reached"
+        rest = "" if math.isinf(self.last) else f" ({_to_go(self.last)})"
+        if end_reason == "max_duration":
+            return f"timeout: {where} in {duration_s:.1f} s{rest}"
+        return f"{end_reason}: {where}{rest}"
+
+
 @dataclass(frozen=True)
 class TickOutcome:
     result: CycleResult
@@ -115,6 +238,9 @@ class TickOutcome:
     missing: list[int]
     """Robot ids whose report was missing."""
     complete: bool
+    stalled: bool = False
+    """No progress toward the stage goal for ``timing.stall_s`` (see :class:`ProgressWatch`):
+    the run ends at this tick, its references not applied."""
 
 
 class TickCore:
@@ -156,6 +282,13 @@ class TickCore:
         self.late = 0
         self.mismatch_ticks: list[int] = []
         """The tick of every detected mismatch (one entry per mismatching report)."""
+        timing = agent.team.scenario.timing
+        self.progress = ProgressWatch(
+            [st.stage.name for st in agent.stages],
+            agent.cycle_s,
+            timing.stall_s,
+            timing.stall_progress_m,
+        )
 
     # -- 1. communication update -----------------------------------------------------------
     def _note(self, m: StateReport, tick: int) -> None:
@@ -198,6 +331,7 @@ class TickCore:
             self._k_tick.pop(p, None)
         for p in self.last_k:
             self.last_k[p] = self.agent.k
+        self.progress.restart()
 
     # -- 2. Alg. 2, completion, snapshots ----------------------------------------------------
     def step(
@@ -226,6 +360,23 @@ class TickCore:
             and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
             for x in team_meas
         )
+        stalled = not complete and self.progress.observe(
+            tick, res.stage, res.arrived, self._to_go(res.arrived, team_meas)
+        )
         if self.snapshots is not None:
             self.snapshots.after_cycle(tick, res.stage)
-        return TickOutcome(result=res, team_meas=team_meas, missing=missing, complete=complete)
+        return TickOutcome(
+            result=res, team_meas=team_meas, missing=missing, complete=complete, stalled=stalled
+        )
+
+    def _to_go(self, arrived: bool, team_meas: list[np.ndarray | None]) -> float:
+        """The progress value of :class:`ProgressWatch` after this tick's cycle."""
+        if not arrived:
+            tree = self.agent.tree
+            return float(tree.hgoal[tree.root])
+        out = [
+            float(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1])) - self.goal_r
+            for x in team_meas
+            if x is not None
+        ]
+        return max(0.0, *out)

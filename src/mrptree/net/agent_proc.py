@@ -18,7 +18,10 @@ in-process ones bit for bit:
   fingerprint is checked against the agent's tree of *that* tick, so a late divergence is never
   silent;
 * the mission is complete when the plan has arrived and every (live) robot's measured state of
-  that tick is inside the last stage's goal disc; at ``max_duration_s`` the run ends too.
+  that tick is inside the last stage's goal disc; the run also ends when the team has made no
+  progress toward the stage goal for ``timing.stall_s`` (``stalled``, decided by the tick core's
+  :class:`~mrptree.tick.ProgressWatch` from the shared tree, so every agent decides it at the
+  same tick; the references of that tick are not applied), and at ``max_duration_s``.
 
 The body: the process runs :class:`~mrptree.sim.world_sim.WorldSim` for the whole team and uses
 only its own robot's entries; the others get hold references (``Team.safety_reference`` of their
@@ -84,11 +87,11 @@ later messages are ignored (counted as ``from_removed``). Each detection is writ
 
 End of the run
 --------------
-An agent that ends normally (mission complete or ``max_duration_s``) sends ``bye`` (tick = its
-last tick) a few times. A peer that receives a ``bye`` of tick ``T`` does not start any tick after
-``T``: this way a robot that missed a state message at the completing tick (and so could not
-verify completion itself) ends with the others. SIGINT/SIGTERM end the agent without ``bye`` (its
-peers then treat it as failed), after the log is closed.
+An agent that ends normally (mission complete, stalled or ``max_duration_s``) sends ``bye``
+(tick = its last tick) a few times. A peer that receives a ``bye`` of tick ``T`` does not start
+any tick after ``T``: this way a robot that missed a state message at the completing tick (and so
+could not verify completion itself) ends with the others. SIGINT/SIGTERM end the agent without
+``bye`` (its peers then treat it as failed), after the log is closed.
 
 Bad input: every payload goes through :class:`~mrptree.comm.messages.MessageGuard`, which drops and
 counts malformed, oversized, unauthenticated, stale and duplicated messages; nothing a peer sends
@@ -115,8 +118,9 @@ little-endian byte strings. ``type`` is one of
   ``late_fp_mismatches``, ``resyncs``, ``k_clamps``, ``safety_count``, ``overruns``,
   ``recovered``;
 * ``event``: ``tick`` and ``text`` (peer declared dead, peer ended, ...), written at once;
-* ``end``: reason, last tick, completion, stage/tree-reached ticks, final fingerprint and k,
-  counters, transport statistics.
+* ``end``: reason, last tick, completion, ``failure_reason`` (why the mission is not complete,
+  :meth:`~mrptree.tick.ProgressWatch.failure_reason`; None when it is), stage/tree-reached ticks,
+  final fingerprint and k, counters, transport statistics.
 
 Snapshots of the tree (for the figures, with the path the team follows:
 :func:`~mrptree.tick.tree_snapshot`) are taken by a :class:`~mrptree.tick.Snapshotter` at the
@@ -182,12 +186,13 @@ EXIT_INTERRUPTED = 130
 _EXIT_CODES = {
     "complete": EXIT_OK,
     "max_duration": EXIT_OK,
+    "stalled": EXIT_OK,
     "peer_end": EXIT_OK,
     "handshake_timeout": EXIT_HANDSHAKE,
     "parent_gone": EXIT_PARENT_GONE,
     "config_mismatch": EXIT_CONFIG,
 }
-NORMAL_ENDS = ("complete", "max_duration", "peer_end")
+NORMAL_ENDS = ("complete", "max_duration", "stalled", "peer_end")
 BYE_REPEATS = 3
 
 
@@ -443,8 +448,9 @@ class AgentProcess:
             self._setup()
             self._start_up()
             for tick in range(self.max_ticks):
-                if self._tick(tick):
-                    raise _Stop("complete")
+                end = self._tick(tick)
+                if end is not None:
+                    raise _Stop(end)
             raise _Stop("max_duration")
         except _Stop as s:
             self.reason = str(s.args[0])
@@ -628,8 +634,9 @@ class AgentProcess:
             self.epoch_mono = time.monotonic() + (epoch_wall - time.time())
 
     # -- one tick -------------------------------------------------------------------------------
-    def _tick(self, tick: int) -> bool:
-        """Tick ``tick``: exchange, removal rule, cycle, reference; True: mission complete."""
+    def _tick(self, tick: int) -> str | None:
+        """Tick ``tick``: exchange, removal rule, cycle, reference; ``complete`` or ``stalled``
+        when the run ends at this tick (the reference is then not applied), else None."""
         self.tick = tick
         self._check_stop()
         self._drain(tick)
@@ -658,12 +665,13 @@ class AgentProcess:
         self._flush_snapshots()
         if out.complete:
             self.complete = True
+        if out.complete or out.stalled:
             rec["true_sub"] = b""
         else:
             rec["true_sub"] = f64(self._drive(own_ref))
         self.log.write(rec)
         self.last_rec = rec
-        return out.complete
+        return "complete" if out.complete else "stalled" if out.stalled else None
 
     def _tick_start(self, tick: int) -> float:
         """Lockstep: now. Realtime: sleep until the tick's slot (an overrun is counted)."""
@@ -853,6 +861,7 @@ class AgentProcess:
             "wall": time.time(),
             "last_tick": self._last_tick(),
             "complete": self.complete,
+            "failure_reason": self._failure_reason(),
             "transport": dict(getattr(tr, "stats", {}) or {}),
             "inner_transport": dict(getattr(inner, "stats", {}) or {}) if inner else {},
             "rejected": dict(self.guard.rejected),
@@ -871,6 +880,13 @@ class AgentProcess:
             rec.update(self._counters())
             rec.update(self._agent_end())
         return rec
+
+    def _failure_reason(self) -> str | None:
+        if self.complete:
+            return None
+        if self._core is None:
+            return self.reason
+        return self.core.progress.failure_reason(self.reason, self.max_ticks * self.cycle_s)
 
     def _agent_end(self) -> dict[str, Any]:
         agent = self.agent

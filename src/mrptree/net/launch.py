@@ -846,6 +846,24 @@ def _snapshots(out: Path, lg: _Logs, lead_id: int | None) -> list[dict[str, Any]
     return snaps
 
 
+def _ending(
+    lg: _Logs, lead_end: Mapping[str, Any], complete_tick: int | None
+) -> tuple[str, str | None]:
+    """``(end_reason, failure_reason)`` of a launched run.
+
+    A robot that decided a stall ended the run for the others (they end on its ``bye``), so
+    the first one in team order that stalled gives both; else the lead robot's end record.
+    """
+    if complete_tick is not None:
+        return "complete", None
+    for rid in lg.order:
+        e = lg.ends.get(rid)
+        if e is not None and e.get("reason") == "stalled":
+            return "stalled", e.get("failure_reason")
+    reason = str(lead_end.get("reason", "unknown"))
+    return reason, lead_end.get("failure_reason") or reason
+
+
 def merge_logs(
     out_dir: str | Path,
     scenario: Scenario,
@@ -881,6 +899,7 @@ def merge_logs(
         int(r["tick"]) for rid in range(team.n) for r in lg.L[rid]["ticks"] if r["complete"]
     ]
     complete_tick = min(complete) if complete else None
+    end_reason, failure = _ending(lg, le, complete_tick)
     section = LaunchSection(
         lead_robot=lead_id,
         control_steps=safety.control_steps,
@@ -894,7 +913,8 @@ def merge_logs(
         alpha=le.get("alpha"),
         log=log,
         complete_tick=complete_tick,
-        end_reason="complete" if complete_tick is not None else str(le.get("reason", "unknown")),
+        end_reason=end_reason,
+        failure_reason=failure,
         tree_reached={int(k): int(v) for k, v in le.get("tree_reached", {}).items()},
         stage_reached={int(k): int(v) for k, v in le.get("stage_reached", {}).items()},
         safety=safety,

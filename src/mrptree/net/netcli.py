@@ -297,17 +297,18 @@ def one_line(s: RunSummary, out: Path) -> str:
     status = (
         f"mission complete in {s.completion_time_s} s"
         if s.mission_complete
-        else f"mission NOT complete ({s.end_reason} after {s.cycles} cycles)"
+        else f"mission NOT complete: {s.failure_reason or s.end_reason}"
     )
     net, c = s.network, s.collisions
+    sep = "n/a" if s.min_separation_m is None else f"{s.min_separation_m} m"
     return (
         f"{status} ({stages}); {s.launch.processes} processes, contacts {c.obstacle}, "
-        f"G violations {c.inter_robot}, min separation {s.min_separation_m} m, fingerprint "
+        f"G violations {c.inter_robot}, min separation {sep}, fingerprint "
         f"mismatches {net.fingerprint_mismatches}, disagreeing ticks "
         f"{net.fingerprint_disagreement_ticks}, dropped {net.messages_dropped}, late "
         f"{net.messages_late}, rejected {sum(net.messages_rejected.values())}"
         + (f"; {dead}" if dead else "")
-        + f"; wall {s.wall_time_s} s -> {out}"
+        + f"; wall {'n/a' if s.wall_time_s is None else f'{s.wall_time_s} s'} -> {out}"
     )
 
 

@@ -10,8 +10,11 @@ The lockstep loop, every tick t (time t * Delta T):
 3. each robot's own slice of the references drives its controller in the simulator for
    the next cycle, with wind and sensor noise.
 
-The run stops when every robot is inside the last goal region (mission complete) or at
-``max_duration_s``.
+The run stops when every robot is inside the last goal region (mission complete), when the
+lead agent's :class:`~mrptree.tick.ProgressWatch` finds no progress toward the stage goal for
+``timing.stall_s`` (stalled: the run ends at that tick, its references are not applied, so no
+robot is sent anywhere new), or at ``max_duration_s``; ``RunSummary.failure_reason`` says
+why a run is not complete.
 """
 
 from __future__ import annotations
@@ -264,6 +267,7 @@ class MissionRunner:
     def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
         logs: dict[str, list] = {k: [] for k in LOG_KEYS}
         complete_tick: int | None = None
+        end_reason = "max_duration"
         t_wall = time.perf_counter()
         T = self.max_ticks
         for tick in range(T):
@@ -278,6 +282,10 @@ class MissionRunner:
             self._record(logs, tick, meas, true, outs, refs, cyc_ms)
             if outs[0].complete:
                 complete_tick = tick
+                end_reason = "complete"
+                break
+            if outs[0].stalled:
+                end_reason = "stalled"
                 break
             self.sim.run_cycle(*refs)
             if progress is not None:
@@ -285,7 +293,7 @@ class MissionRunner:
         wall = time.perf_counter() - t_wall
         self.snapshotter.final(len(logs["t"]) - 1, complete_tick is not None)
         log = {k: np.asarray(v) for k, v in logs.items()}
-        summary = self._summary(log, complete_tick, wall)
+        summary = self._summary(log, complete_tick, end_reason, wall)
         return RunResult(
             summary=summary, log=log, snapshots=self.snapshotter.snapshots, agents=self.agents
         )
@@ -309,7 +317,9 @@ class MissionRunner:
             agents_agree=len({a.committed_fp for a in self.agents}) == 1,
         )
 
-    def _summary(self, log: dict[str, np.ndarray], complete_tick: int | None, wall: float):
+    def _summary(
+        self, log: dict[str, np.ndarray], complete_tick: int | None, end_reason: str, wall: float
+    ) -> RunSummary:
         lead = self.agents[0]
         sim = self.sim
         return build_summary(
@@ -318,7 +328,10 @@ class MissionRunner:
             alpha=lead.alpha,
             log=log,
             complete_tick=complete_tick,
-            end_reason="complete" if complete_tick is not None else "max_duration",
+            end_reason=end_reason,
+            failure_reason=self.cores[0].progress.failure_reason(
+                end_reason, self.max_ticks * self.cycle_s
+            ),
             tree_reached=lead.tree_reached,
             stage_reached=lead.stage_reached,
             safety=sim.safety.counts(),
