@@ -162,8 +162,8 @@ def test_assigned_paths_to_the_slots_do_not_cross():
 @pytest.mark.timeout(120)
 def test_cars_started_as_two_rings_keep_their_shape_when_it_keeps_the_margins():
     """Nine cars of one 3.2 m circle started on rings of 1.4 and 3.2 m: the formation
-    adapts to where they stand (pairs >= rho + pair margin); when the shape breaks the
-    margins it does not (the declared slots, assigned)."""
+    adapts to where they stand (no pair closer than rho); a shape wider than the
+    declared circle plus rho does not (the declared slots, assigned)."""
     c = (20.0, 32.0)
     starts = _ring(c, 1.4, 3, 0.3) + _ring(c, 3.2, 6)
     sc = _cars(starts, -2.35, 3.2, (6.0, 6.0))
@@ -175,7 +175,7 @@ def test_cars_started_as_two_rings_keep_their_shape_when_it_keeps_the_margins():
     g = fit_slots(team, st, x, "assign").formation
     _, rg2 = g.references(g.centre_of(np.zeros((0, 3)), pos), 0.0)
     assert np.max(np.linalg.norm(rg2[:, :2] - pos, axis=1)) > SLOT_MATCH_M
-    tight = _ring(c, 0.8, 3, 0.3) + _ring(c, 3.2, 6)  # inner pairs 1.39 m < 1.8 m
+    tight = _ring(c, 1.4, 3, 0.3) + _ring(c, 4.6, 6)  # wider than 3.2 m + rho
     sc2 = _cars(tight, -2.35, 3.2, (6.0, 6.0))
     team2, st2, x2 = _stage(sc2, tight)
     f2 = fit_slots(team2, st2, x2, "adapt").formation

@@ -451,9 +451,10 @@ class Agent:
         Floors: fresh (:func:`start_floors`) when a stage begins or the team resyncs;
         when the team resets while following a plan, never below ``prev_floors`` (the
         floors of the node being followed) nor below the *anchor*, the highest floors
-        the resets of this stage have set (:func:`reset_floors`). A constraint measured
-        below them (noise) may then only move away, and such an excursion does not lower
-        the anchor: a sequence of noisy resets cannot walk a floor down.
+        the resets since the team last followed a plan have set (:func:`reset_floors`).
+        A constraint measured below them (noise) may then only move away, and such an
+        excursion does not lower the anchor: a sequence of noisy resets cannot walk a
+        floor down.
         """
         st = self.stage
         x = self._pack(team_x)
@@ -657,7 +658,6 @@ class Agent:
                 st.activeG.size,
                 self.tm,
                 L,
-                np.maximum(tree.F[tree.root], self._anchor),
                 out,
             )
             if bad >= L:
@@ -710,6 +710,7 @@ class Agent:
         """Step 6: the corrected references of the path's first node, which becomes the
         root (the rest of the tree is pruned)."""
         self._safety_refs = None
+        self._anchor.fill(-np.inf)  # a plan is followed again: its floors hold
         ra, rg = self._corrected_refs(slot, team_x, pred)
         self.tree.prune_to_subtree(slot)
         return ra, rg

@@ -148,10 +148,12 @@ def fit_slots(
       not cross;
     * ``"adapt"``: ``"assign"``, then, when a car is still more than
       :data:`SLOT_MATCH_M` from its slot, the cars keep the shape they stand in
-      (their offsets from their centre become the ground slots) provided every pair of
-      them is at least its planning distance (rho + pair margin) apart and the shape is
-      no wider than the declared one plus the cars' rho: cars cannot slide sideways into
-      slots, and a ring started as two rings would otherwise have to form up in place.
+      (their offsets from their centre become the ground slots) provided no pair of
+      them violates G (at least rho apart) and the shape is no wider than the declared
+      one plus the cars' rho: cars cannot slide sideways into slots, and a ring started
+      as two rings would otherwise have to form up in place. A pair standing inside its
+      planning margin stays where it is (its floor is relaxed and cannot erode, see
+      :func:`mrptree.planning.kernels.reset_floors`) instead of being driven closer.
 
     Computed from the broadcast states ``team_x`` (shared data), so every robot fits
     alike.
@@ -175,13 +177,11 @@ def fit_slots(
         _, rg = fitted.references(c, 0.0)
         if float(np.max(np.linalg.norm(pg - rg[:, :2], axis=1))) > SLOT_MATCH_M:
             off = pg - pg.mean(axis=0)
-            _, pm = team.margins()
-            idx = st.activeG
-            need = team.scenario.constraints.ugv_rho_m + pm[np.ix_(idx, idx)]
+            rho = team.scenario.constraints.ugv_rho_m
             d = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)
             iu = np.triu_indices(f.nG, 1)
             wide = float(np.max(np.linalg.norm(off, axis=1)))
-            if np.all(d[iu] >= need[iu]) and wide <= f.radius + team.scenario.constraints.ugv_rho_m:
+            if np.all(d[iu] >= rho) and wide <= f.radius + rho:
                 # ground slots: the cars' offsets from their mean (the centre, S = I)
                 fitted = replace(f.with_slots(permA, permG, bG=off), radius=max(f.radius, wide))
     if fitted is f:

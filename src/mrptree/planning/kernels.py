@@ -281,7 +281,7 @@ def reset_floors(x0, refA, refG, nA, nG, tm, prev, out):  # pragma: no cover - c
     """Floors of a root reset while the team follows a plan (the safety action's reset).
 
     :func:`start_floors` of the measured state, but never below ``prev``, the floors the
-    team was held to (the followed node's, and the stage's anchor, see
+    team was held to (the followed node's, and the anchor of consecutive resets, see
     :meth:`mrptree.agent.Agent._reset_root`): a reset from a noisy state may not relax a
     constraint that the plans kept. A constraint measured below its previous floor
     (measurement noise, tracking error) gets its slack as floor, so that from there it
@@ -646,13 +646,14 @@ def _dist(c, s):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def check_path(
-    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, root_floors, out_states
+    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, out_states
 ):  # pragma: no cover - compiled
     """Lazy check: propagate the measured team along given references (n_steps cycles).
 
     Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
-    Floors start from the measured state and the root's references, never below the
-    root node's floors ``root_floors`` (:func:`reset_floors`).
+    Floors start from the measured state and the root's references
+    (:func:`start_floors`): the check asks whether the path is still feasible from where
+    the team is; the path's own nodes keep the tree's floors.
     """
     nS = nA + nG + 3
     posA = np.empty((nA, 3))
@@ -661,7 +662,7 @@ def check_path(
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     floor = np.empty(nS + nA + nG)
-    reset_floors(x0, ref0A, ref0G, nA, nG, tm, root_floors, floor)
+    start_floors(x0, ref0A, ref0G, nA, nG, tm, floor)
     sfloor = floor[:nS]
     rfloor = floor[nS:]
     rcur = np.empty(nA + nG)
