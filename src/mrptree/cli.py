@@ -93,12 +93,16 @@ def check(
             )
     from mrptree.mission import reachability
 
+    from rich.markup import escape
+
     for r in reachability(Team(sc)):
-        if not r["reachable"]:
+        if r["reason"] is not None:
             console.print(
-                f"[yellow]warning:[/] stage {r['stage']!r}: the goal cannot be reached through "
-                f"the free space the planning margins leave ({100 * r['free_fraction']:.0f} % "
-                "of the formation's centre grid is free)",
+                "[yellow]warning:[/] "
+                + escape(
+                    f"{r['reason']} ({100 * r['free_fraction']:.0f} % of the formation's centre "
+                    "grid is free with the planning margins)"
+                ),
                 highlight=False,
             )
     console.print("[green]ok[/]")
@@ -218,10 +222,20 @@ def run(
 
 
 def write_scenario(out: Path, sc) -> Path:
-    """``scenario.json`` next to the run log (what ``animate``, ``view`` and ``export`` draw)."""
+    """``scenario.json`` next to the run log (what ``animate``, ``view`` and ``export`` draw),
+    and the same scenario as ``scenario.toml``, a file to read, edit and run again."""
+    from mrptree.scenario import write_scenario_toml
+
     path = out / "scenario.json"
     if not path.exists():
         path.write_text(json.dumps(sc.model_dump(mode="json"), indent=1) + "\n", encoding="utf-8")
+    if not (out / "scenario.toml").exists():
+        write_scenario_toml(
+            out / "scenario.toml",
+            sc,
+            f"{sc.description or sc.name}\n"
+            "The scenario of this run (mrptree run scenario.toml runs it again).",
+        )
     return path
 
 

@@ -11,12 +11,17 @@ Stage decisions read only the tree root (shared by every robot), never local dat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mrptree.formation import Formation, build_formation
+from mrptree.planning.kdata import TeamKernel
 from mrptree.scenario import Scenario, Stage
 from mrptree.team import Team
+
+if TYPE_CHECKING:
+    from mrptree.planning.heuristic import GeodesicHeuristic
 
 TURN_RADIUS_FACTOR = 1.5
 """Default radius of a car formation's centre path, in minimum turning radii of its cars:
@@ -116,7 +121,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
 
 def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
     """Whether each stage's formation can reach its goal through the free space its
-    planning margins leave (sized from ``sigmas`` or the declared ``position_sigma_m``).
+    planning margins leave (sized from ``sigmas`` or the declared ``position_sigma_m``),
+    and where it cannot.
 
     For each stage: the geodesic field of the stage's formation
     (:class:`~mrptree.planning.heuristic.GeodesicHeuristic`, cells free when every slot
@@ -124,6 +130,20 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
     robots' starts when none of them moved in an earlier stage, else the previous goal's
     centre). ``reachable`` False: no free path of grid cells joins start and goal, e.g.
     the margins sized from uncertainty no longer fit a passage.
+
+    Keys of each entry: ``stage``, ``reachable``, ``free_fraction`` (of the centre grid),
+    ``geodesic_m`` (None when unreachable), and, to say where: ``start_m`` (the stage's
+    start centre, x y), ``start_free`` (whether the grid cell of that centre is free:
+    False means the formation's slots at the start are inside a planning margin),
+    ``goal_m``, ``formation`` (the stage's groups, joined by ``+``),
+    ``formation_width_m`` (diameter of the disc the slots and their planning radii
+    cover), ``frontier_m`` (the free cell reachable from the start that is closest to the
+    goal; None when reachable or when no cell next to the start is free),
+    ``frontier_width_m`` (free space across there, see :func:`free_width`),
+    ``narrowest_m`` / ``narrowest_width_m`` (on the way from the start to the goal that
+    keeps the formation's slots clearest, the point where they are least clear, and the
+    free space across there; None when reachable), and ``reason`` (one sentence naming
+    the stage and the places; None when the stage is reachable from a free start).
     """
     from mrptree.planning.heuristic import UNREACHABLE_COST, GeodesicHeuristic
 
@@ -145,14 +165,154 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
             if st.formation.dim == 3:
                 c[2] = 0.5 * (st.formation.lo[2] + st.formation.hi[2])
         cost = float(h(c)[0])
-        out.append(
-            {
-                "stage": st.stage.name,
-                "reachable": cost < UNREACHABLE_COST,
-                "free_fraction": float(np.mean(h.free)),
-                "geodesic_m": cost if cost < UNREACHABLE_COST else None,
-            }
-        )
+        entry = {
+            "stage": st.stage.name,
+            "reachable": cost < UNREACHABLE_COST,
+            "free_fraction": float(np.mean(h.free)),
+            "geodesic_m": cost if cost < UNREACHABLE_COST else None,
+        }
+        entry.update(_where(team, st, tm, h, c, entry["reachable"]))
+        out.append(entry)
         moved |= active
         prev_goal = st.goal_c
+    return out
+
+
+def formation_width(st: StagePlan, tm: TeamKernel) -> float:
+    """Diameter (m) of the smallest disc about the centre that holds every slot of the
+    stage's formation with its robot's planning radius (``tm.radA``/``tm.radG``: body +
+    obstacle margin, sized from uncertainty)."""
+    f = st.formation
+    ext = [0.0]
+    ext += [float(np.hypot(*f.bA[k, :2]) + tm.radA[k]) for k in range(f.nA)]
+    ext += [float(np.hypot(*f.bG[k, :2]) + tm.radG[k]) for k in range(f.nG)]
+    return 2.0 * max(ext)
+
+
+def free_width(team: Team, st: StagePlan, xy: np.ndarray) -> np.ndarray:
+    """Free space across (m) at the points ``xy`` (..., 2) for the stage's robots: twice
+    the distance to the nearest obstacle or side wall of the workspace that blocks them
+    (cars: footprint distance to the ground obstacles; UAVs: 3D distance to every box at
+    the formation's best altitude; floor and ceiling are not counted)."""
+    w = team.world
+    p = np.asarray(xy, dtype=np.float64)
+    x, y = p[..., 0], p[..., 1]
+    c = np.minimum(np.minimum(x, w.size[0] - x), np.minimum(y, w.size[1] - y))
+    if st.activeG.size:
+        c = np.minimum(c, w.clearance(p))
+    if st.activeA.size:
+        f = st.formation
+        zs = np.linspace(f.lo[2], f.hi[2], 4) if f.dim == 3 else np.unique(f.bA[:, 2])
+        air = np.full(p.shape[:-1], -np.inf)
+        for z in zs:
+            q = np.concatenate([p, np.full((*p.shape[:-1], 1), z)], axis=-1)
+            air = np.maximum(air, w.clearance(q))
+        c = np.minimum(c, air)
+    return np.asarray(2.0 * np.maximum(c, 0.0))
+
+
+def _where(
+    team: Team, st: StagePlan, tm: TeamKernel, h: GeodesicHeuristic, c: np.ndarray, reachable: bool
+) -> dict:
+    """The ``reachability`` keys that say where a stage's way ends (see there)."""
+    import heapq
+
+    from scipy import ndimage
+
+    nx, ny = h.shape
+    res = float(h.res)
+    ox, oy = float(h.origin[0]), float(h.origin[1])
+
+    def cell(p: np.ndarray) -> tuple[int, int]:
+        i = min(max(int(np.rint((p[0] - ox) / res)), 0), nx - 1)
+        j = min(max(int(np.rint((p[1] - oy) / res)), 0), ny - 1)
+        return i, j
+
+    def xy(ij: tuple[int, int]) -> list[float]:
+        return [round(ox + res * ij[0], 2), round(oy + res * ij[1], 2)]
+
+    si, sj = cell(c)
+    start_free = bool(h.free[si, sj])
+    names = "+".join(st.stage.groups)
+    width = formation_width(st, tm)
+    out: dict = {
+        "start_m": [round(float(c[0]), 2), round(float(c[1]), 2)],
+        "start_free": start_free,
+        "goal_m": [float(st.goal_c[0]), float(st.goal_c[1])],
+        "formation": names,
+        "formation_width_m": round(width, 2),
+        "frontier_m": None,
+        "frontier_width_m": None,
+        "narrowest_m": None,
+        "narrowest_width_m": None,
+        "reason": None,
+    }
+    parts = []
+    if not start_free:
+        parts.append(
+            f"the formation {names!r} does not fit at its start centre "
+            f"({c[0]:.1f}, {c[1]:.1f}): its slots there are inside the planning margins"
+        )
+    if not reachable:
+        gx, gy = float(st.goal_c[0]), float(st.goal_c[1])
+        X, Y = np.meshgrid(ox + res * np.arange(nx), oy + res * np.arange(ny), indexing="ij")
+        wide = free_width(team, st, np.stack([X, Y], axis=-1))
+        where = f"goal at ({gx:.1f}, {gy:.1f}) unreachable for formation {names!r} " + (
+            f"({st.stage.formation}, {width:.1f} m wide)"
+        )
+        # free cells connected (8-neighbours, as the field's graph) to the start's 3 x 3
+        lab, _ = ndimage.label(h.free, structure=np.ones((3, 3), dtype=bool))
+        near = lab[max(si - 1, 0) : si + 2, max(sj - 1, 0) : sj + 2]
+        comps = np.unique(near[near > 0])
+        if comps.size:
+            d = np.where(np.isin(lab, comps), np.hypot(X - gx, Y - gy), np.inf)
+            f_ij = np.unravel_index(int(np.argmin(d)), d.shape)
+            out["frontier_m"] = xy((int(f_ij[0]), int(f_ij[1])))
+            out["frontier_width_m"] = round(float(wide[f_ij]), 2)
+            where += (
+                f": reachable region ends near ({out['frontier_m'][0]:.1f}, "
+                f"{out['frontier_m'][1]:.1f})"
+            )
+        # the widest way (Dijkstra on the bottleneck of the free space across) from the
+        # start to the goal disc: its narrowest point is the passage that stops the formation
+        goal = np.hypot(X - gx, Y - gy) <= max(float(st.goal_r_tree), res)
+        best = np.full((nx, ny), -1.0)
+        prev = np.full((nx, ny, 2), -1, dtype=np.int64)
+        best[si, sj] = wide[si, sj]
+        heap = [(-best[si, sj], si, sj)]
+        end = None
+        while heap:
+            b, i, j = heapq.heappop(heap)
+            if -b < best[i, j]:
+                continue
+            if goal[i, j]:
+                end = (i, j)
+                break
+            for di in (-1, 0, 1):
+                for dj in (-1, 0, 1):
+                    a, e = i + di, j + dj
+                    if (di or dj) and 0 <= a < nx and 0 <= e < ny:
+                        v = min(-b, wide[a, e])
+                        if v > best[a, e]:
+                            best[a, e] = v
+                            prev[a, e] = (i, j)
+                            heapq.heappush(heap, (-v, a, e))
+        if end is not None:
+            path = [end]
+            while path[-1] != (si, sj):
+                pi, pj = prev[path[-1]]
+                path.append((int(pi), int(pj)))
+            k = min(range(len(path)), key=lambda q: wide[path[q]])
+            out["narrowest_m"] = xy(path[k])
+            out["narrowest_width_m"] = round(float(wide[path[k]]), 2)
+            at = f"({out['narrowest_m'][0]:.1f}, {out['narrowest_m'][1]:.1f})"
+            if out["narrowest_width_m"] < res:
+                where += f"; every way to it crosses an obstacle (walled off, e.g. near {at})"
+            else:
+                where += f"; the widest way narrows to {out['narrowest_width_m']:.1f} m near {at}"
+        if not (h.dist == 0.0).any():
+            where += f"; no centre within {st.goal_r_tree:.1f} m of the goal leaves the slots free"
+        parts.append(where)
+    if parts:
+        out["reason"] = f"stage {st.stage.name!r}: " + "; ".join(parts)
     return out

@@ -593,6 +593,80 @@ def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
     return parse_scenario(data, str(path))
 
 
+def scenario_toml(sc: Scenario, header: str | None = None) -> str:
+    """The scenario as a TOML file a user can read and edit (the bundled files' layout).
+
+    Every field is written except those left unset (None) and empty model or controller
+    tables, so :func:`load_scenario` of the text gives back an equal scenario. ``header``
+    becomes comment lines at the top (the description is the default).
+    """
+    data = sc.model_dump(mode="json", exclude_none=True)
+    for r in data.get("robots", []):
+        for key in ("model", "controller"):
+            if not r.get(key):
+                r.pop(key, None)
+    lines = [f"# {line}".rstrip() for line in (header or sc.description or sc.name).splitlines()]
+    lines += _toml_table(data, ())
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_scenario_toml(path: str | Path, sc: Scenario, header: str | None = None) -> Path:
+    """Write :func:`scenario_toml` of ``sc`` to ``path`` (UTF-8); returns the path."""
+    path = Path(path)
+    path.write_text(scenario_toml(sc, header), encoding="utf-8")
+    return path
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):  # pragma: no cover - the schema forbids them
+            raise ScenarioError(f"cannot write {v} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise ScenarioError(f"cannot write a {type(v).__name__} to TOML")  # pragma: no cover
+
+
+def _toml_key(k: str) -> str:
+    ok = k and all(ch.isalnum() or ch in "_-" for ch in k) and k.isascii()
+    return k if ok else json.dumps(k)
+
+
+def _is_table_list(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+def _toml_table(data: dict[str, Any], path: tuple[str, ...], inline: bool = False) -> list[str]:
+    """Lines of the table ``path``: its plain keys, then its sub-tables and arrays of
+    tables. ``inline`` (an element of an array of tables): sub-tables are written inline
+    (``goal = { ... }``), as the bundled files do."""
+
+    def plain(v: Any) -> bool:
+        return not _is_table_list(v) and (inline or not isinstance(v, dict))
+
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if plain(v)]
+    for k, v in data.items():
+        if plain(v):
+            continue
+        name = ".".join(_toml_key(p) for p in (*path, k))
+        if isinstance(v, dict):
+            sub = _toml_table(v, (*path, k))
+            # a table with only sub-tables needs no header of its own
+            lines += sub if sub and sub[0] == "" else ["", f"[{name}]", *sub]
+        else:
+            for item in v:
+                lines += ["", f"[[{name}]]", *_toml_table(item, (*path, k), inline=True)]
+    return lines
+
+
 def _load_yaml(text: str, path: Path) -> dict[str, Any]:
     try:
         import yaml
