@@ -126,9 +126,10 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
 
     For each stage: the geodesic field of the stage's formation
     (:class:`~mrptree.planning.heuristic.GeodesicHeuristic`, cells free when every slot
-    clears its planning radius), evaluated at where the stage starts (the centre of the
-    robots' starts when none of them moved in an earlier stage, else the previous goal's
-    centre). ``reachable`` False: no free path of grid cells joins start and goal, e.g.
+    clears its planning radius), evaluated at where the stage starts: the centre fitted
+    (:meth:`~mrptree.formation.Formation.centre_of`, as the agent does) to where its robots
+    are, their starts or, for a robot that moved in an earlier stage, its slot at that
+    stage's goal. ``reachable`` False: no free path of grid cells joins start and goal, e.g.
     the margins sized from uncertainty no longer fit a passage.
 
     Keys of each entry: ``stage``, ``reachable``, ``free_fraction`` (of the centre grid),
@@ -147,23 +148,16 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
     """
     from mrptree.planning.heuristic import UNREACHABLE_COST, GeodesicHeuristic
 
-    x0 = team.initial_states()
+    # where every robot is when a stage begins: its start, or its slot at the goal of the
+    # last stage it moved in (the agent fits the new stage's centre to these positions)
+    pos = [x[:3].copy() if x.shape[0] == 12 else x[:2].copy() for x in team.initial_states()]
     out = []
-    moved: set[int] = set()
-    prev_goal: np.ndarray | None = None
     for st in plan_stages(team):
         tm = team.kernel_tuple(st.activeA, st.activeG, sigmas=sigmas)
         h = GeodesicHeuristic(st.formation, tm, st.goal_c, st.goal_r_tree)
-        active = {int(t) for t in st.active}
-        if prev_goal is None or not (active & moved):
-            pa = np.array([x0[t][:3] for t in st.activeA]).reshape(-1, 3)
-            pg = np.array([x0[t][:2] for t in st.activeG]).reshape(-1, 2)
-            c = st.formation.centre_of(pa, pg)
-        else:
-            c = np.empty(st.formation.dim)
-            c[:2] = prev_goal
-            if st.formation.dim == 3:
-                c[2] = 0.5 * (st.formation.lo[2] + st.formation.hi[2])
+        pa = np.array([pos[t] for t in st.activeA]).reshape(-1, 3)
+        pg = np.array([pos[t] for t in st.activeG]).reshape(-1, 2)
+        c = st.formation.centre_of(pa, pg)
         cost = float(h(c)[0])
         entry = {
             "stage": st.stage.name,
@@ -173,8 +167,11 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
         }
         entry.update(_where(team, st, tm, h, c, entry["reachable"]))
         out.append(entry)
-        moved |= active
-        prev_goal = st.goal_c
+        ra, rg = st.formation.references(st.goal_sample(), 0.0)
+        for k, t in enumerate(st.activeA):
+            pos[int(t)] = ra[k, :3].copy()
+        for k, t in enumerate(st.activeG):
+            pos[int(t)] = rg[k, :2].copy()
     return out
 
 
@@ -273,41 +270,44 @@ def _where(
                 f": reachable region ends near ({out['frontier_m'][0]:.1f}, "
                 f"{out['frontier_m'][1]:.1f})"
             )
-        # the widest way (Dijkstra on the bottleneck of the free space across) from the
-        # start to the goal disc: its narrowest point is the passage that stops the formation
+        # the widest way (Dijkstra on the bottleneck of the free space across, then on the
+        # length) from the start to the goal disc: its narrowest point is the passage that
+        # stops the formation
         goal = np.hypot(X - gx, Y - gy) <= max(float(st.goal_r_tree), res)
         best = np.full((nx, ny), -1.0)
+        dist = np.full((nx, ny), np.inf)
         prev = np.full((nx, ny, 2), -1, dtype=np.int64)
-        best[si, sj] = wide[si, sj]
-        heap = [(-best[si, sj], si, sj)]
+        best[si, sj], dist[si, sj] = wide[si, sj], 0.0
+        heap = [(-best[si, sj], 0.0, si, sj)]
         end = None
+        steps = [(di, dj, res * float(np.hypot(di, dj))) for di in (-1, 0, 1) for dj in (-1, 0, 1)]
         while heap:
-            b, i, j = heapq.heappop(heap)
-            if -b < best[i, j]:
+            b, L, i, j = heapq.heappop(heap)
+            if (-b, L) != (best[i, j], dist[i, j]):
                 continue
             if goal[i, j]:
                 end = (i, j)
                 break
-            for di in (-1, 0, 1):
-                for dj in (-1, 0, 1):
-                    a, e = i + di, j + dj
-                    if (di or dj) and 0 <= a < nx and 0 <= e < ny:
-                        v = min(-b, wide[a, e])
-                        if v > best[a, e]:
-                            best[a, e] = v
-                            prev[a, e] = (i, j)
-                            heapq.heappush(heap, (-v, a, e))
+            for di, dj, step in steps:
+                a, e = i + di, j + dj
+                if (di or dj) and 0 <= a < nx and 0 <= e < ny:
+                    v = min(-b, wide[a, e])
+                    if v > best[a, e] or (v == best[a, e] and L + step < dist[a, e]):
+                        best[a, e], dist[a, e] = v, L + step
+                        prev[a, e] = (i, j)
+                        heapq.heappush(heap, (-v, L + step, a, e))
         if end is not None:
             path = [end]
             while path[-1] != (si, sj):
                 pi, pj = prev[path[-1]]
                 path.append((int(pi), int(pj)))
+            path.reverse()
             k = min(range(len(path)), key=lambda q: wide[path[q]])
             out["narrowest_m"] = xy(path[k])
             out["narrowest_width_m"] = round(float(wide[path[k]]), 2)
             at = f"({out['narrowest_m'][0]:.1f}, {out['narrowest_m'][1]:.1f})"
             if out["narrowest_width_m"] < res:
-                where += f"; every way to it crosses an obstacle (walled off, e.g. near {at})"
+                where += f"; every way to it is walled off (the shortest one first at {at})"
             else:
                 where += f"; the widest way narrows to {out['narrowest_width_m']:.1f} m near {at}"
         if not (h.dist == 0.0).any():

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import textwrap
 from dataclasses import fields as dc_fields
 from importlib import resources
 from pathlib import Path
@@ -605,7 +606,11 @@ def scenario_toml(sc: Scenario, header: str | None = None) -> str:
         for key in ("model", "controller"):
             if not r.get(key):
                 r.pop(key, None)
-    lines = [f"# {line}".rstrip() for line in (header or sc.description or sc.name).splitlines()]
+    lines = [
+        f"# {part}".rstrip()
+        for line in (header or sc.description or sc.name).splitlines()
+        for part in (textwrap.wrap(line, 96, break_on_hyphens=False) or [""])
+    ]
     lines += _toml_table(data, ())
     return "\n".join(lines).rstrip() + "\n"
 
