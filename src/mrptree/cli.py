@@ -91,9 +91,9 @@ def check(
                 "from position_sigma_m): every plan starts inside the pair margin",
                 highlight=False,
             )
-    from mrptree.mission import reachability
-
     from rich.markup import escape
+
+    from mrptree.mission import reachability
 
     for r in reachability(Team(sc)):
         if r["reason"] is not None:

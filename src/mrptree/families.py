@@ -1319,6 +1319,8 @@ def _infeasible(b: _Builder, index: int) -> tuple[str, bool]:
         b.box((x, ym - 0.5, 0.0), (xc - g / 2.0, ym + 0.5, sz), required=True)
         x = xc + g / 2.0
     b.box((x, ym - 0.5, 0.0), (sx, ym + 0.5, sz), required=True)
+    for xc, g in zip(spots, gaps, strict=True):  # no clutter in (or just by) the gaps
+        b.keep_out((xc, ym), g / 2.0 + 3.0)
     if variant == 2:
         xc = spots[0]
         reach = ext + 1.5
