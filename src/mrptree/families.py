@@ -284,7 +284,7 @@ _MARGIN = 0.7  # replaced by the bundled constraints in _Builder (kept for the l
 _UAV_RAD = QuadrotorParams().radius_m + _MARGIN
 _UGV_RAD = CarParams().radius_m + _MARGIN
 
-Vec = Sequence[float]
+Vec = Sequence[float] | np.ndarray
 
 
 @dataclass
@@ -460,7 +460,7 @@ class _Builder:
     # -- obstacles -------------------------------------------------------------------------
     def lane(
         self,
-        pts: Sequence[Vec],
+        pts: Sequence[Vec] | np.ndarray,
         parts: Sequence[_Part],
         uav_level: float | None = None,
     ) -> None:
@@ -946,7 +946,7 @@ def _deck(b: _Builder, index: int) -> tuple[str, bool]:
         (xa + wa / 2.0 + 0.5, ym + depth / 2.0, sz),
         required=True,
     )
-    nb, low, _ = b.clutter(0.04, 0.3)
+    nb, _, _ = b.clutter(0.04, 0.3)
     return (
         f"{_count(air, ground)} in a {sx:g} x {sy:g} x {sz:g} m world cut by a full-height "
         f"wall; {text}; {nb} more boxes; {mission}.",

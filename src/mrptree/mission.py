@@ -159,13 +159,14 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
         pg = np.array([pos[t] for t in st.activeG]).reshape(-1, 2)
         c = st.formation.centre_of(pa, pg)
         cost = float(h(c)[0])
-        entry = {
+        reachable = cost < UNREACHABLE_COST
+        entry: dict = {
             "stage": st.stage.name,
-            "reachable": cost < UNREACHABLE_COST,
+            "reachable": reachable,
             "free_fraction": float(np.mean(h.free)),
             "geodesic_m": cost if cost < UNREACHABLE_COST else None,
         }
-        entry.update(_where(team, st, tm, h, c, entry["reachable"]))
+        entry.update(_where(team, st, tm, h, c, reachable))
         out.append(entry)
         ra, rg = st.formation.references(st.goal_sample(), 0.0)
         for k, t in enumerate(st.activeA):
