@@ -355,11 +355,12 @@ class Agent:
         x0_all = Team(sc0).initial_states()
         order0 = Team(sc0).order
         self._x0 = [x0_all[order0.index(i)] for i in self.ids]
-        self._hold = [Team.safety_reference(x) for x in self._x0]
         team_x = [
             np.asarray(states_by_id.get(i, self._x0[t]), dtype=np.float64)
             for t, i in enumerate(self.ids)
         ]
+        # robots outside the tree hold where they are (their broadcast state)
+        self._hold = [Team.safety_reference(x) for x in team_x]
         si = self.stage_index
         while si < len(self.stages) - 1 and self.stages[si].active.size == 0:
             si += 1
@@ -624,7 +625,12 @@ class Agent:
             self.arrived = True
             events.append("final goal reached by the plan")
             return False
+        pred = self.predictions()
         self._enter_stage(st.index + 1, team_x, tick)
+        # robots that leave the tree hold where the plan brought them (not their start)
+        for t in set(st.active.tolist()) - set(self.stage.active.tolist()):
+            p = pred[t]
+            self._hold[t] = Team.safety_reference(p if p is not None else team_x[t])
         events.append(f"stage {self.stage.stage.name} begins")
         self.expand(self.team.scenario.planner.initial_samples)
         return True
