@@ -271,18 +271,21 @@ class _Lane:
     uav_level: float | None
 
     def blocked_by(self, z0: float, z1: float) -> bool:
+        """Whether a box from height ``z0`` to ``z1`` is in the way of the lane's robots."""
         if self.has_ugv and z0 < GROUND_CLEARANCE_M:
             return True
         if self.uav_level is not None:
-            clear = _UAV_RAD + ALTITUDE_SLACK_M
+            clear = planning_radius("uav") + ALTITUDE_SLACK_M
             if not (self.uav_level + clear <= z0 or self.uav_level - clear >= z1):
                 return True
         return False
 
 
-_MARGIN = 0.7  # replaced by the bundled constraints in _Builder (kept for the lane test)
-_UAV_RAD = QuadrotorParams().radius_m + _MARGIN
-_UGV_RAD = CarParams().radius_m + _MARGIN
+def planning_radius(kind: str) -> float:
+    """Body radius + the bundled obstacle margin of a default UAV or car (m)."""
+    body = QuadrotorParams().radius_m if kind == "uav" else CarParams().radius_m
+    return float(body + _defaults().constraints.obstacle_margin_m)
+
 
 Vec = Sequence[float] | np.ndarray
 
@@ -300,11 +303,6 @@ class _Builder:
     travel_s: float = 0.0
     counts: dict[str, int] = field(default_factory=lambda: {"uav": 0, "ugv": 0})
 
-    def __post_init__(self) -> None:
-        cons = _defaults().constraints
-        if abs(cons.obstacle_margin_m - _MARGIN) > 1e-12:  # pragma: no cover
-            raise AssertionError("families assume the bundled obstacle margin of 0.7 m")
-
     # -- numbers ---------------------------------------------------------------------------
     def u(self, lo: float, hi: float) -> float:
         if hi < lo:
@@ -320,7 +318,7 @@ class _Builder:
 
     @staticmethod
     def rad(kind: str) -> float:
-        return _UAV_RAD if kind == "uav" else _UGV_RAD
+        return planning_radius(kind)
 
     @staticmethod
     def spacing(kind: str) -> float:
@@ -481,7 +479,8 @@ class _Builder:
         if has_uav:
             if uav_level is None:
                 raise AssertionError("a lane with UAVs needs their altitude")  # pragma: no cover
-            if not _UAV_RAD + ALTITUDE_SLACK_M <= uav_level <= sz - _UAV_RAD - ALTITUDE_SLACK_M:
+            room = planning_radius("uav") + ALTITUDE_SLACK_M
+            if not room <= uav_level <= sz - room:
                 raise AssertionError(f"UAV altitude {uav_level} leaves no room")  # pragma: no cover
         self.lanes.append(
             _Lane(arr, m, any(p.kind == "ugv" for p in parts), uav_level if has_uav else None)
@@ -703,10 +702,11 @@ def _complement(
     return sorted(out)
 
 
-def _team(b: _Builder, n_uav: tuple[int, int], n_ugv: tuple[int, int], **kw: Any) -> tuple:
-    air = b.part("uav", b.i(*n_uav), "air", **kw) if n_uav[1] > 0 else None
-    ground = b.part("ugv", b.i(*n_ugv), "ground") if n_ugv[1] > 0 else None
-    return air, ground
+def _team(
+    b: _Builder, n_uav: tuple[int, int], n_ugv: tuple[int, int], **kw: Any
+) -> tuple[_Part, _Part]:
+    """An ``air`` part of n_uav[0]..n_uav[1] UAVs and a ``ground`` part of cars."""
+    return b.part("uav", b.i(*n_uav), "air", **kw), b.part("ugv", b.i(*n_ugv), "ground")
 
 
 def _count(air: _Part | None, ground: _Part | None) -> str:
@@ -988,7 +988,8 @@ def _headings(b: _Builder, index: int) -> tuple[str, bool]:
             break
         q = np.array([b.u(1.5, 15.0), b.u(1.5, 15.0)])
         if all(float(np.linalg.norm(q - p)) >= need for p in pts) and (
-            _pt_rect_dist(q, (bx, by), (bx + 1.0, by + 4.0)) >= _UGV_RAD + KEEP_SLACK_M
+            _pt_rect_dist(q, (bx, by), (bx + 1.0, by + 4.0))
+            >= planning_radius("ugv") + KEEP_SLACK_M
         ):
             pts.append(q)
             heads.append(b.u(-math.pi, math.pi))
@@ -1045,7 +1046,7 @@ def _scattered(b: _Builder, index: int) -> tuple[str, bool]:
     if variant == 0:  # one circle of 7-9 cars starting on rings of 1.4 m and 3.2 m
         ground = b.part("ugv", b.i(7, 9), "ground", min_radius=3.2)
         air = b.part("uav", b.i(1, 2), "air")
-        ext = max(air.extent, ground.extent, 3.2 + _UGV_RAD)
+        ext = max(air.extent, ground.extent, 3.2 + planning_radius("ugv"))
         a, c = b.corners(ext + LANE_SLACK_M + 0.5)
         vias = b.via(b.i(0, 1), ext + LANE_SLACK_M + 0.5)
         b.on_rings(ground, a, (1.4, 3.2), _heading(a, vias[0] if vias else c))
@@ -1063,7 +1064,7 @@ def _scattered(b: _Builder, index: int) -> tuple[str, bool]:
         b.scatter(air, base, air.extent + 1.0, z=(1.0, 2.5))
         b.scatter(ground, site, ground.extent + 1.0)
         for p in (base, site):
-            b.keep_out(p, ext + 1.0 + _UGV_RAD + KEEP_SLACK_M)
+            b.keep_out(p, ext + 1.0 + planning_radius("ugv") + KEEP_SLACK_M)
         mission = _sar_stages(b, air, ground, base, site)
         text = (
             "the UAVs start scattered (1-2.5 m up) around the base, the cars scattered at "
