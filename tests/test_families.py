@@ -343,3 +343,15 @@ def test_toml_writer_round_trips_overrides_and_odd_strings(sar1, tmp_path):
     for name in ("sar_1uav_4ugv", "sar_8uav_16ugv"):
         bundled = load_scenario(name)
         assert load_scenario(write_scenario_toml(tmp_path / f"{name}.toml", bundled)) == bundled
+
+
+@pytest.mark.timeout(60)
+def test_run_directories_get_the_scenario_as_toml_too(tmp_path):
+    from mrptree.cli import write_scenario
+
+    sc = gen("multistage", 1).scenario
+    js = write_scenario(tmp_path, sc)
+    assert js.name == "scenario.json"
+    assert parse_scenario(json.loads(js.read_text()), str(js)) == sc
+    assert load_scenario(tmp_path / "scenario.toml") == sc
+    assert "mrptree run scenario.toml" in (tmp_path / "scenario.toml").read_text()

@@ -141,10 +141,12 @@ def reachability(team: Team, sigmas: np.ndarray | None = None) -> list[dict]:
     cover), ``frontier_m`` (the free cell reachable from the start that is closest to the
     goal; None when reachable or when no cell next to the start is free),
     ``frontier_width_m`` (free space across there, see :func:`free_width`),
-    ``narrowest_m`` / ``narrowest_width_m`` (on the way from the start to the goal that
-    keeps the formation's slots clearest, the point where they are least clear, and the
-    free space across there; None when reachable), and ``reason`` (one sentence naming
-    the stage and the places; None when the stage is reachable from a free start).
+    ``narrowest_m`` / ``narrowest_width_m`` (on the widest way from the start to the goal,
+    the grid path whose least free space across is largest, the shortest of those, the
+    point where it is narrowest and the free space across there: the passage that stops
+    the formation, 0 when every way crosses an obstacle; None when reachable), and
+    ``reason`` (one sentence naming the stage and the places; None when the stage is
+    reachable from a free start).
     """
     from mrptree.planning.heuristic import UNREACHABLE_COST, GeodesicHeuristic
 
