@@ -20,6 +20,7 @@ class StudyName(str, Enum):
     timing = "timing"
     correction = "correction"
     noise = "noise"
+    robustness = "robustness"
     all = "all"
 
 
@@ -64,9 +65,40 @@ def _floats(text: str | None, hint: str, positive: bool) -> list[float] | None:
     return vals
 
 
+def _seeds(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        vals = [int(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise typer.BadParameter(
+            "give seeds as integers separated by commas, e.g. 1,2,3", param_hint="--seeds"
+        ) from None
+    if not vals or min(vals) < 0 or len(set(vals)) != len(vals):
+        raise typer.BadParameter("seeds must be distinct integers >= 0", param_hint="--seeds")
+    return vals
+
+
+def _family_names(text: str | None) -> list[str] | None:
+    if not text:
+        return None
+    names = [x for x in text.replace(" ", "").split(",") if x]
+    from mrptree.families import FAMILIES  # only when --families is given
+
+    bad = [n for n in names if n not in FAMILIES]
+    if not names or bad:
+        raise typer.BadParameter(
+            f"unknown famil{'y' if len(bad) == 1 else 'ies'} {', '.join(bad) or repr(text)}; "
+            f"allowed: {', '.join(FAMILIES)}",
+            param_hint="--families",
+        )
+    return names
+
+
 def experiment(
     name: Annotated[
-        StudyName, typer.Argument(help="study: figure4, figure5, timing, correction, noise, all")
+        StudyName,
+        typer.Argument(help="study: figure4, figure5, timing, correction, noise, robustness, all"),
     ],
     out: Annotated[Path, typer.Option("--out", help="output directory (data, figures, report.md)")],
     trials: Annotated[
@@ -95,7 +127,9 @@ def experiment(
     max_duration: Annotated[
         float | None,
         typer.Option(
-            min=0.1, help="mission time limit in s (default: the scenario's; correction 150)"
+            min=0.1,
+            help="mission time limit in s (default: the scenario's; correction 150; "
+            "robustness: each scenario's, --quick 90)",
         ),
     ] = None,
     noise: Annotated[
@@ -139,8 +173,34 @@ def experiment(
         typer.Option(min=0.0, help="noise: margin sizing factor z (default: the scenario's)"),
     ] = None,
     quick: Annotated[
-        bool, typer.Option("--quick", help="noise: one level, one seed, 3 s missions (CI)")
+        bool,
+        typer.Option(
+            "--quick",
+            help="noise: one level, one seed, 3 s missions; robustness: scenario 0 of each "
+            "family, seed 1, missions capped at 90 s (CI)",
+        ),
     ] = False,
+    families: Annotated[
+        str | None,
+        typer.Option(help="robustness: scenario families, comma-separated (default: all)"),
+    ] = None,
+    per_family: Annotated[
+        int | None,
+        typer.Option(min=1, help="robustness: scenarios per family, index 0..N-1 (default 10)"),
+    ] = None,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="robustness: seeds each scenario runs with, comma-separated (default 1,2,3)"
+        ),
+    ] = None,
+    run_infeasible: Annotated[
+        bool,
+        typer.Option(
+            help="robustness: also run each infeasible scenario once (65 s) to see whether "
+            "the run stops by itself"
+        ),
+    ] = True,
 ) -> None:
     """Run a study of the paper's Sec. 5.4 and write its data, figures and report.md.
 
@@ -170,6 +230,10 @@ def experiment(
         alphas=_floats(alphas, "--alphas", False),
         quick=quick,
         z=margin_z,
+        families=_family_names(families),
+        per_family=per_family,
+        seeds=_seeds(seeds),
+        run_infeasible=run_infeasible,
     )
     try:
         with make_executor(executor.value, jobs, scheduler) as ex:

@@ -85,9 +85,18 @@ class StudyOptions:
     alphas: list[float] | None = None
     """noise: correction gains to run."""
     quick: bool = False
-    """noise: the CI-sized sweep (one level, one seed, short missions)."""
+    """noise, robustness: the CI-sized study (one level or scenario, one seed, short
+    missions)."""
     z: float | None = None
     """noise: the planner's margin_z (None: the scenario's)."""
+    families: list[str] | None = None
+    """robustness: the scenario families (None: every family)."""
+    per_family: int | None = None
+    """robustness: scenarios per family (None: 10)."""
+    seeds: list[int] | None = None
+    """robustness: the seeds every scenario runs with (None: 1, 2, 3)."""
+    run_infeasible: bool = True
+    """robustness: also run each infeasible scenario once, with a short cap."""
 
 
 @dataclass
@@ -1212,10 +1221,15 @@ def run_study(name: str, opts: StudyOptions, out: Path, executor: Executor) -> S
         from mrptree.experiments.noise import run_noise
 
         return run_noise(opts, out, executor)
+    if name == "robustness":
+        from mrptree.experiments.robustness import run_robustness
+
+        return run_robustness(opts, out, executor)
     if name == "all":
         return run_all(opts, out, executor)
     raise ExperimentError(
-        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, noise, all"
+        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, noise, "
+        "robustness, all"
     )
 
 

@@ -213,3 +213,146 @@ def echo_trial(params: dict[str, Any]) -> dict[str, Any]:
     if params.get("fail"):
         raise ValueError(f"trial asked to fail: {params.get('tag')}")
     return {"echo": params, "pid": os.getpid()}
+
+
+ROBUST_DECIMATE = 10
+"""The trajectories kept of a failed robustness run: every 10th tick (1 s at 10 Hz)."""
+
+
+def scenario_digest(sc: Any) -> str:
+    """SHA-256 of the scenario's TOML text: the driver and the workers must agree on it."""
+    import hashlib
+
+    from mrptree.scenario import scenario_toml
+
+    return hashlib.sha256(scenario_toml(sc).encode("utf-8")).hexdigest()[:16]
+
+
+def robustness_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One run of a generated scenario (shared planner, the scenario's noise), or the
+    record of an infeasible scenario that is not run.
+
+    params: family, index, family_seed (the scenarios are ``families.generate(family,
+    index, family_seed)``, regenerated here), digest (:func:`scenario_digest` of the
+    driver's copy; a mismatch raises), seed, kind (``"mission"``: a feasible scenario's
+    run; ``"check"``: an infeasible scenario, not run, ``detected_by`` "check";
+    ``"infeasible_run"``: an infeasible scenario run to see whether the run stops it by
+    itself: ``detected_by`` "run" when it stalled within ``detect_s`` of simulated time),
+    max_duration_s (the run's cap), detect_s.
+
+    Returns the row fields (see :mod:`mrptree.experiments.robustness`); a run that is not
+    complete and clean also returns its true trajectories every :data:`ROBUST_DECIMATE`
+    ticks (and the last) as ``_artifacts``.
+    """
+    import time
+
+    import numpy as np
+
+    from mrptree.families import generate
+
+    g = generate(str(params["family"]), int(params["index"]), int(params.get("family_seed", 0)))
+    sc = g.scenario
+    want = params.get("digest")
+    if want and scenario_digest(sc) != want:
+        raise ExperimentError(
+            f"scenario {sc.name} regenerated in the worker differs from the driver's "
+            f"(digest {scenario_digest(sc)} != {want}): families.generate is not deterministic "
+            "across processes, or the worker runs another mrptree version"
+        )
+    kind = str(params["kind"])
+    if kind not in ("mission", "check", "infeasible_run"):
+        raise ExperimentError(f"kind {kind!r}; allowed: mission, check, infeasible_run")
+    n_uav = sum(r.type == "uav" for r in sc.robots)
+    out: dict[str, Any] = {
+        "family": g.family,
+        "scenario": sc.name,
+        "index": g.index,
+        "family_seed": int(params.get("family_seed", 0)),
+        "seed": int(params["seed"]),
+        "kind": kind,
+        "feasible": bool(g.feasible),
+        "intended_feasible": bool(g.intended_feasible),
+        "infeasible_reason": g.reason,
+        "n_uav": n_uav,
+        "n_ugv": len(sc.robots) - n_uav,
+        "world_m": [float(v) for v in sc.workspace.size_m],
+        "stages_n": len(sc.mission.stages),
+    }
+    if kind == "check":
+        out.update(
+            mission_complete=False,
+            completion_time_s=None,
+            collisions=None,
+            failure_reason=f"infeasible: {g.reason}",
+            end_reason="infeasible",
+            detected_by="check",
+            run_detected_at_s=None,
+            safety_actions=None,
+            min_separation_m=None,
+            sim_time_s=0.0,
+            wall_s=0.0,
+            max_duration_s=None,
+            stages=[],
+        )
+        return out
+    from mrptree.sim.run import MissionRunner
+
+    t0 = time.perf_counter()
+    runner = MissionRunner(
+        sc,
+        seed=int(params["seed"]),
+        planners="shared",
+        max_duration_s=params.get("max_duration_s"),
+    )
+    res = runner.run()
+    wall = time.perf_counter() - t0
+    s = res.summary
+    log = res.log
+    sim_t = round(float(log["t"][-1]), 3) if len(log["t"]) else 0.0
+    clean = s.collisions.obstacle == 0 and s.collisions.inter_robot == 0
+    out.update(
+        mission_complete=bool(s.mission_complete),
+        completion_time_s=s.completion_time_s,
+        collisions={"obstacle": s.collisions.obstacle, "inter_robot": s.collisions.inter_robot},
+        collisions_measured=(
+            None
+            if s.collisions_measured is None
+            else {
+                "obstacle": s.collisions_measured.obstacle,
+                "inter_robot": s.collisions_measured.inter_robot,
+            }
+        ),
+        failure_reason=s.failure_reason,
+        end_reason=s.end_reason,
+        safety_actions=s.safety_actions,
+        min_separation_m=s.min_separation_m,
+        sim_time_s=sim_t,
+        wall_s=round(wall, 3),
+        max_duration_s=round(runner.max_ticks * runner.cycle_s, 3),
+        stages=[
+            {
+                "name": st.name,
+                "tree_reached_at_s": st.tree_reached_at_s,
+                "reached_at_s": st.reached_at_s,
+            }
+            for st in s.stages
+        ],
+    )
+    if kind == "infeasible_run":
+        detect_s = float(params.get("detect_s", 60.0))
+        stalled = s.end_reason == "stalled" and sim_t <= detect_s + 1e-9
+        out["detected_by"] = "run" if stalled else "check"
+        out["run_detected_at_s"] = sim_t if stalled else None
+    else:
+        out["detected_by"] = None
+        out["run_detected_at_s"] = None
+    if not (s.mission_complete and clean):
+        n = len(log["t"])
+        keep = np.unique(np.r_[np.arange(0, n, ROBUST_DECIMATE), n - 1]) if n else np.arange(0)
+        out["_artifacts"] = {
+            "t": np.asarray(log["t"])[keep].astype(np.float32),
+            "stage": np.asarray(log["stage"])[keep].astype(np.int16),
+            "true_uav": np.asarray(log["true_uav"])[keep][..., :3].astype(np.float32),
+            "true_ugv": np.asarray(log["true_ugv"])[keep][..., :3].astype(np.float32),
+        }
+    return out
