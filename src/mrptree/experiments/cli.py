@@ -202,7 +202,8 @@ def experiment(
         ),
     ] = True,
 ) -> None:
-    """Run a study of the paper's Sec. 5.4 and write its data, figures and report.md.
+    """Run a study (the paper's Sec. 5.4, noise, robustness) and write its data, figures
+    and report.md.
 
     Finished trials are kept in OUT/trials.jsonl: rerunning resumes an interrupted study
     and only runs what is missing.
