@@ -160,26 +160,42 @@ def test_assigned_paths_to_the_slots_do_not_cross():
 
 
 @pytest.mark.timeout(120)
-def test_cars_started_as_two_rings_keep_their_shape_when_it_keeps_the_margins():
-    """Nine cars of one 3.2 m circle started on rings of 1.4 and 3.2 m: the formation
-    adapts to where they stand (no pair closer than rho); a shape wider than the
-    declared circle plus rho does not (the declared slots, assigned)."""
+@pytest.mark.parametrize("outer", [3.2, 4.6])
+def test_cars_started_off_their_slots_get_a_formation_that_morphs_to_them(outer):
+    """Nine cars of one 3.2 m circle started on rings of 1.4 m and ``outer``: with
+    ``adapt`` the formation gets a morph coordinate; at the centre fitted to the cars it
+    is their own shape (lam = 0, references on the cars), at lam = 1 the declared circle
+    (assigned); ``assign`` leaves the cars off their slots."""
     c = (20.0, 32.0)
-    starts = _ring(c, 1.4, 3, 0.3) + _ring(c, 3.2, 6)
+    starts = _ring(c, 1.4, 3, 0.3) + _ring(c, outer, 6)
     sc = _cars(starts, -2.35, 3.2, (6.0, 6.0))
     team, st, x = _stage(sc, starts)
     pos = np.array([xi[:2] for xi in x])
     f = fit_slots(team, st, x, "adapt").formation
-    _, rg = f.references(f.centre_of(np.zeros((0, 3)), pos), 0.0)
+    assert f.morph and f.dim == 3
+    c0 = f.centre_of(np.zeros((0, 3)), pos)
+    assert c0[2] == pytest.approx(0.0, abs=1e-9)
+    _, rg = f.references(c0, 0.0)
     assert np.max(np.linalg.norm(rg[:, :2] - pos, axis=1)) < 1e-9
+    c1 = c0.copy()
+    c1[2] = 1.0
+    _, rg1 = f.references(c1, 0.0)
+    np.testing.assert_allclose(np.linalg.norm(rg1[:, :2] - c0[:2], axis=1), 3.2, atol=1e-9)
+    # Eq. 20's morph block: the slots' total displacement between the two shapes
+    assert f.metric_groups[-1][:2] == (2, 3)
+    assert f.metric_groups[-1][2] == pytest.approx(np.sum(np.linalg.norm(rg1 - rg, axis=1)[:]))
     g = fit_slots(team, st, x, "assign").formation
+    assert not g.morph
     _, rg2 = g.references(g.centre_of(np.zeros((0, 3)), pos), 0.0)
     assert np.max(np.linalg.norm(rg2[:, :2] - pos, axis=1)) > SLOT_MATCH_M
-    tight = _ring(c, 1.4, 3, 0.3) + _ring(c, 4.6, 6)  # wider than 3.2 m + rho
-    sc2 = _cars(tight, -2.35, 3.2, (6.0, 6.0))
-    team2, st2, x2 = _stage(sc2, tight)
-    f2 = fit_slots(team2, st2, x2, "adapt").formation
-    np.testing.assert_allclose(np.sort(np.linalg.norm(f2.bG, axis=1)), 3.2, atol=1e-9)
+
+
+@pytest.mark.timeout(120)
+def test_cars_on_their_slots_get_no_morph(sar1):
+    team = Team(sar1)
+    st = plan_stages(team)[1]
+    f = fit_slots(team, st, team.initial_states(), "adapt").formation
+    assert not f.morph and f is st.formation
 
 
 # -- floors --------------------------------------------------------------------------------

@@ -69,6 +69,8 @@ class Formation:
     radius: float
     turn_radius: float = 0.0
     reverse_speed: float = 0.0
+    morph: bool = False
+    """The last centre coordinate is a morph parameter in [0, 1] (see :meth:`morphing`)."""
 
     @property
     def nA(self) -> int:
@@ -120,6 +122,44 @@ class Formation:
             yawA=np.ascontiguousarray(self.yawA[pa]),
             SG=np.ascontiguousarray(self.SG[pg]),
             bG=np.ascontiguousarray(b),
+        )
+
+    def morphing(self, pg: np.ndarray) -> Formation:
+        """This ground formation with one more centre coordinate, ``lam`` in [0, 1],
+        that morphs the UGV slots linearly from the shape the cars stand in (``pg``,
+        lam = 0) to this formation's slots (lam = 1); the UAV slots do not change.
+
+        Still affine in the centre (``p_i = c + b0_i + lam (b_i - b0_i)``), so the
+        sampler, the kernels and the least-squares centre (which then also fits lam)
+        work unchanged; S(k) samples lam like any coordinate, and Eq. 20 gets the block
+        ``sum_i |b_i - b0_i| |d lam|``. This is the paper's suggestion of sampling the
+        formation's shape, for a team that starts off its slots (cars cannot slide
+        sideways into them).
+        """
+        if self.dim != 2 or self.morph or self.nG == 0:
+            raise ConfigurationError("only a 2-D ground formation can morph")
+        pg = np.asarray(pg, dtype=np.float64).reshape(self.nG, 2)
+        b0 = pg - pg.mean(axis=0) + self.bG.mean(axis=0)
+        delta = self.bG - b0
+        w = float(np.sum(np.linalg.norm(delta, axis=1)))
+        if w <= 1e-9:
+            return self
+        SG = np.zeros((self.nG, 2, 3))
+        SG[:, :, :2] = self.SG
+        SG[:, :, 2] = delta
+        SA = np.zeros((self.nA, 3, 3))
+        SA[:, :, :2] = self.SA
+        return dataclasses.replace(
+            self,
+            dim=3,
+            SA=np.ascontiguousarray(SA),
+            SG=np.ascontiguousarray(SG),
+            bG=np.ascontiguousarray(b0),
+            lo=np.append(self.lo, 0.0),
+            hi=np.append(self.hi, 1.0),
+            metric_groups=(*self.metric_groups, (2, 3, w)),
+            radius=max(self.radius, float(np.max(np.linalg.norm(b0 - b0.mean(axis=0), axis=1)))),
+            morph=True,
         )
 
     def distance(self, c1: np.ndarray, c2: np.ndarray) -> float:

@@ -55,7 +55,9 @@ class StagePlan:
     def goal_sample(self) -> np.ndarray:
         g = np.empty(self.formation.dim)
         g[:2] = self.goal_c
-        if self.formation.dim == 3:
+        if self.formation.morph:
+            g[2] = 1.0  # toward the goal in the declared shape
+        elif self.formation.dim == 3:
             g[2] = 0.5 * (self.formation.lo[2] + self.formation.hi[2])
         return g
 
@@ -152,13 +154,14 @@ def fit_slots(
       assignment). With squared distances the robots' straight lines to their slots do
       not cross;
     * ``"adapt"``: ``"assign"``, then, when a car is still more than
-      :data:`SLOT_MATCH_M` from its slot, the cars keep the shape they stand in
-      (their offsets from their centre become the ground slots) provided no pair of
-      them violates G (at least rho apart) and the shape is no wider than the declared
-      one plus the cars' rho: cars cannot slide sideways into slots, and a ring started
-      as two rings would otherwise have to form up in place. A pair standing inside its
-      planning margin stays where it is (its floor is relaxed and cannot erode, see
-      :func:`mrptree.planning.kernels.reset_floors`) instead of being driven closer.
+      :data:`SLOT_MATCH_M` from its slot, a *morphing* formation
+      (:meth:`~mrptree.formation.Formation.morphing`): one more sampled coordinate
+      takes the cars' slots from the shape they stand in to the assigned slots, so the
+      tree may keep the start shape, form up on the way, or form up where there is room
+      (cars cannot slide sideways into slots; nine cars of one circle started on two
+      rings, or cars parked at random headings in a corner, cannot form up in place).
+      A pair standing inside its planning margin stays relaxed (its floor cannot erode,
+      see :func:`mrptree.planning.kernels.reset_floors`).
 
     Computed from the broadcast states ``team_x`` (shared data), so every robot fits
     alike.
@@ -176,19 +179,13 @@ def fit_slots(
         ra, rg = f.references(c, 0.0)
         permA = _assign(pa, ra[:, :3])
         permG = _assign(pg, rg[:, :2])
-        fitted = f.with_slots(permA, permG)
-    if mode == "adapt" and f.nG >= 2:
+        same = np.array_equal(permA, np.arange(f.nA)) and np.array_equal(permG, np.arange(f.nG))
+        fitted = f if same else f.with_slots(permA, permG)
+    if mode == "adapt" and f.nG >= 2 and f.dim == 2:
         c = fitted.centre_of(pa, pg)
         _, rg = fitted.references(c, 0.0)
         if float(np.max(np.linalg.norm(pg - rg[:, :2], axis=1))) > SLOT_MATCH_M:
-            off = pg - pg.mean(axis=0)
-            rho = team.scenario.constraints.ugv_rho_m
-            d = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)
-            iu = np.triu_indices(f.nG, 1)
-            wide = float(np.max(np.linalg.norm(off, axis=1)))
-            if np.all(d[iu] >= rho) and wide <= f.radius + rho:
-                # ground slots: the cars' offsets from their mean (the centre, S = I)
-                fitted = replace(f.with_slots(permA, permG, bG=off), radius=max(f.radius, wide))
+            fitted = fitted.morphing(pg)
     if fitted is f:
         return st
     return replace(st, formation=fitted)
