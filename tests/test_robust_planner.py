@@ -160,12 +160,30 @@ def test_assigned_paths_to_the_slots_do_not_cross():
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("outer", [3.2, 4.6])
-def test_cars_started_off_their_slots_get_a_formation_that_morphs_to_them(outer):
-    """Nine cars of one 3.2 m circle started on rings of 1.4 m and ``outer``: with
-    ``adapt`` the formation gets a morph coordinate; at the centre fitted to the cars it
-    is their own shape (lam = 0, references on the cars), at lam = 1 the declared circle
-    (assigned); ``assign`` leaves the cars off their slots."""
+def test_cars_started_as_two_rings_keep_their_shape():
+    """Nine cars of one 3.2 m circle started on rings of 1.4 m and 3.2 m (as wide as the
+    circle): ``adapt`` keeps the shape they stand in, ``assign`` does not."""
+    c = (20.0, 32.0)
+    starts = _ring(c, 1.4, 3, 0.3) + _ring(c, 3.2, 6)
+    sc = _cars(starts, -2.35, 3.2, (6.0, 6.0))
+    team, st, x = _stage(sc, starts)
+    pos = np.array([xi[:2] for xi in x])
+    f = fit_slots(team, st, x, "adapt").formation
+    assert not f.morph
+    _, rg = f.references(f.centre_of(np.zeros((0, 3)), pos), 0.0)
+    assert np.max(np.linalg.norm(rg[:, :2] - pos, axis=1)) < 1e-9
+    g = fit_slots(team, st, x, "assign").formation
+    _, rg2 = g.references(g.centre_of(np.zeros((0, 3)), pos), 0.0)
+    assert np.max(np.linalg.norm(rg2[:, :2] - pos, axis=1)) > SLOT_MATCH_M
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("outer", [4.6, 6.0])
+def test_cars_started_wider_than_their_formation_get_one_that_morphs(outer):
+    """Nine cars of one 3.2 m circle started on rings of 1.4 m and ``outer`` (wider than
+    the circle plus rho): the formation gets a morph coordinate; at the centre fitted to
+    the cars it is their own shape (lam = 0, references on the cars), at lam = 1 the
+    declared circle (assigned); ``assign`` leaves the cars off their slots."""
     c = (20.0, 32.0)
     starts = _ring(c, 1.4, 3, 0.3) + _ring(c, outer, 6)
     sc = _cars(starts, -2.35, 3.2, (6.0, 6.0))

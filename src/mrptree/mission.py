@@ -154,14 +154,15 @@ def fit_slots(
       assignment). With squared distances the robots' straight lines to their slots do
       not cross;
     * ``"adapt"``: ``"assign"``, then, when a car is still more than
-      :data:`SLOT_MATCH_M` from its slot, a *morphing* formation
-      (:meth:`~mrptree.formation.Formation.morphing`): one more sampled coordinate
-      takes the cars' slots from the shape they stand in to the assigned slots, so the
-      tree may keep the start shape, form up on the way, or form up where there is room
-      (cars cannot slide sideways into slots; nine cars of one circle started on two
-      rings, or cars parked at random headings in a corner, cannot form up in place).
-      A pair standing inside its planning margin stays relaxed (its floor cannot erode,
-      see :func:`mrptree.planning.kernels.reset_floors`).
+      :data:`SLOT_MATCH_M` from its slot: the cars keep the shape they stand in (their
+      offsets from their centre become the ground slots) when it is no wider than the
+      declared circle plus the cars' rho; a wider shape becomes a *morphing* formation
+      (:meth:`~mrptree.formation.Formation.morphing`: one more sampled coordinate takes
+      the slots from the cars' shape to the assigned slots, so the tree forms up on the
+      way, where there is room). Cars cannot slide sideways into slots: nine cars of
+      one circle started on two rings, or cars parked at random headings in a corner,
+      cannot form up in place. A pair standing inside its planning margin stays relaxed
+      (its floor cannot erode, see :func:`mrptree.planning.kernels.reset_floors`).
 
     Computed from the broadcast states ``team_x`` (shared data), so every robot fits
     alike.
@@ -185,7 +186,17 @@ def fit_slots(
         c = fitted.centre_of(pa, pg)
         _, rg = fitted.references(c, 0.0)
         if float(np.max(np.linalg.norm(pg - rg[:, :2], axis=1))) > SLOT_MATCH_M:
-            fitted = fitted.morphing(pg)
+            off = pg - pg.mean(axis=0)
+            rho = team.scenario.constraints.ugv_rho_m
+            wide = float(np.max(np.linalg.norm(off, axis=1)))
+            if wide <= f.radius + rho:
+                # compact enough to pass where the declared one does: keep it
+                fitted = replace(
+                    f.with_slots(permA, permG, bG=off + f.bG.mean(axis=0)),
+                    radius=max(f.radius, wide),
+                )
+            else:
+                fitted = fitted.morphing(pg)
     if fitted is f:
         return st
     return replace(st, formation=fitted)
