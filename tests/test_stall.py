@@ -83,6 +83,21 @@ def test_watch_stalls_exactly_stall_s_after_the_last_progress() -> None:
     )
 
 
+@pytest.mark.timeout(60)
+def test_creeping_toward_a_walled_off_goal_is_no_progress() -> None:
+    """Without a free path the geodesic field is UNREACHABLE_COST + the straight-line
+    rest: creeping toward the wall lowers it, but that is no progress."""
+    from mrptree.planning.heuristic import UNREACHABLE_COST
+    from mrptree.tick import _NO_FREE_PATH
+
+    assert _NO_FREE_PATH == UNREACHABLE_COST
+    w = ProgressWatch(["go"], 0.1, 10.0, 0.5)
+    stalled = [w.observe(k, 0, False, UNREACHABLE_COST + 30.0 - 0.1 * k) for k in range(101)]
+    assert stalled.index(True) == 100  # 10 s after the first observation
+    w2 = ProgressWatch(["go"], 0.1, 10.0, 0.5)
+    assert not any(w2.observe(k, 0, False, 30.0 - 0.1 * k) for k in range(101))
+
+
 @pytest.mark.timeout(30)
 def test_watch_progress_and_new_stages_restart_the_clock() -> None:
     w = ProgressWatch(["search", "rescue"], 0.1, 1.0, 0.5)

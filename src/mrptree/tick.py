@@ -126,6 +126,11 @@ def _to_go(v: float) -> str:
     return f"{v:.1f} m to go"
 
 
+_NO_FREE_PATH = 1.0e6
+"""``mrptree.planning.heuristic.UNREACHABLE_COST`` (tested equal; not imported here so
+that the tick core loads no numba)."""
+
+
 class ProgressWatch:
     """Whether the team still makes progress toward the stage goal; the reason a run failed.
 
@@ -139,8 +144,10 @@ class ProgressWatch:
 
     A *phase* is a stage, plus the wait for every robot after the plan has arrived; a new
     phase (and a change of the team) restarts the clock. The team makes progress when the
-    value falls ``min_gain_m`` below its value at the last progress; a phase without progress
-    for ``stall_s`` is a stall (``stall_s`` None or 0: never).
+    value falls ``min_gain_m`` below its value at the last progress (never while the
+    geodesic field has no free path from the root to the goal: a team creeping toward a
+    walled-off goal makes no progress); a phase without progress for ``stall_s`` is a
+    stall (``stall_s`` None or 0: never).
 
     Parameters
     ----------
@@ -187,7 +194,8 @@ class ProgressWatch:
             self._anchor_tick = tick
             return False
         self.best = min(self.best, v)
-        if v <= self._anchor - self.min_gain:
+        if v <= self._anchor - self.min_gain and v < _NO_FREE_PATH:
+            # (creeping toward a goal the formation has no free path to is no progress)
             self._anchor, self._anchor_tick = v, tick
         if self.stall_ticks is not None and tick - self._anchor_tick >= self.stall_ticks:
             if self.stalled_at is None:
