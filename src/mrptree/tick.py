@@ -67,18 +67,24 @@ class StateReport(Protocol):
 
 
 def tree_snapshot(agent: Agent, tick: int, label: str) -> Snapshot:
-    """The agent's tree and the best path it follows (the path-time weighted one)."""
+    """The agent's tree and the best path it follows (the path-time weighted one).
+
+    Centres are the spatial coordinates only: a morphing formation's shape coordinate
+    (:meth:`mrptree.formation.Formation.morphing`) is left out, so that the views never
+    draw it as an altitude.
+    """
     tree = agent.tree
     snap = tree.snapshot()
     path = agent.best_path()
+    d = tree.dim - 1 if agent.stage.formation.morph else tree.dim
     return {
         "tick": int(tick),
         "t_s": tick * agent.cycle_s,
         "label": label,
         "stage": int(agent.stage_index),
-        "centres": snap["centres"],
+        "centres": np.ascontiguousarray(snap["centres"][:, :d]),
         "parents": snap["parents"],
-        "path": tree.C[path].copy() if path else np.zeros((0, tree.dim)),
+        "path": tree.C[path, :d].copy() if path else np.zeros((0, d)),
     }
 
 
