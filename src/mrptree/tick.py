@@ -144,9 +144,10 @@ class ProgressWatch:
     around obstacles for ``geodesic``) of the tree root's formation centre, i.e. of the plan
     the team executes: it is shared by every robot (determinism rule 3), so every agent of a
     team decides a stall at the same tick. Once the plan has arrived at the last goal, it is
-    the distance of the farthest robot outside the last goal region, from the states the
-    agent has (as for the completion check: under loss, the agents' views may differ by a tick;
-    the first agent that ends tells the others, :mod:`mrptree.net.agent_proc`).
+    the distance of the farthest robot of the last stage outside its goal region, from the
+    states the agent has (as for the completion check: under loss, the agents' views may
+    differ by a tick; the first agent that ends tells the others,
+    :mod:`mrptree.net.agent_proc`).
 
     A *phase* is a stage, plus the wait for every robot after the plan has arrived; a new
     phase (and a change of the team) restarts the clock. The team makes progress when the
@@ -372,7 +373,7 @@ class TickCore:
         complete = bool(res.arrived) and all(
             x is not None
             and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
-            for x in team_meas
+            for x in self._last_stage(team_meas)
         )
         stalled = not complete and self.progress.observe(
             tick, res.stage, res.arrived, self._to_go(res.arrived, team_meas)
@@ -390,7 +391,13 @@ class TickCore:
             return float(tree.hgoal[tree.root])
         out = [
             float(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1])) - self.goal_r
-            for x in team_meas
+            for x in self._last_stage(team_meas)
             if x is not None
         ]
         return max(0.0, *out)
+
+    def _last_stage(self, team_meas: list[np.ndarray | None]) -> list[np.ndarray | None]:
+        """The states of the robots in the last stage: the mission is complete when they
+        are all inside its goal region (a group that sits the last stage out holds where
+        its own last stage left it)."""
+        return [team_meas[int(t)] for t in self.agent.stages[-1].active]
