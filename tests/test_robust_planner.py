@@ -283,3 +283,29 @@ def test_repeated_noisy_resets_do_not_walk_a_pair_floor_down(noise_m):
     assert lowest >= HARD_PAIR_FRACTION * a.team.scenario.constraints.ugv_rho_m - 1e-9
     if noise_m == 0.0:
         assert lowest >= 1.5 - RATCHET_TOLERANCE_M - 1e-9
+
+
+@pytest.mark.timeout(120)
+def test_a_morphing_formation_reaches_the_goal_only_in_a_shape_that_fits_it():
+    """The cost-to-go of a morphing formation: that of its centre for the declared shape
+    (lam = 1), positive at the goal centre for a start shape wider than the goal region,
+    and the agent uses it."""
+    from mrptree.agent import ShapeCostToGo
+    from mrptree.planning.heuristic import EuclideanHeuristic
+
+    c = (20.0, 32.0)
+    starts = _ring(c, 1.4, 3, 0.3) + _ring(c, 6.0, 6)
+    sc = _cars(starts, -2.35, 3.2, (6.0, 6.0), initial_samples=0)
+    team, st, x = _stage(sc, starts)
+    f = fit_slots(team, st, x, "adapt").formation
+    assert f.morph
+    base = EuclideanHeuristic(st.goal_c, st.goal_r_tree)
+    h = ShapeCostToGo(base, f, st.goal_r)
+    g = np.array([*st.goal_c, 1.0])
+    assert h(g)[0] == 0.0
+    far = np.array([15.0, 20.0, 1.0])
+    assert h(far)[0] == pytest.approx(base(far)[0])
+    wide = np.array([*st.goal_c, 0.0])  # the start shape, 6 m wide, in a 5 m goal region
+    assert h(wide)[0] == pytest.approx(6.0 - (st.goal_r - 0.3), abs=1e-6)
+    a = Agent(Team(sc), None)
+    assert isinstance(a.cost_to_go, ShapeCostToGo)

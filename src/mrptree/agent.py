@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mrptree.errors import ConfigurationError, PlannerError
+from mrptree.formation import Formation
 from mrptree.mission import StagePlan, fit_slots, plan_stages
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
@@ -103,6 +104,37 @@ class StageContext:
     """Work arrays of one expansion (the horizon in nodes)."""
     nf: int
     """Constraint floors per node."""
+
+
+GOAL_FIT_MARGIN_M = 0.3
+"""A morphing formation counts as at the goal when every slot is this far inside the
+goal region."""
+
+
+class ShapeCostToGo(EuclideanHeuristic):
+    """Cost-to-go of a morphing formation (:meth:`mrptree.formation.Formation.morphing`):
+    the centre's, plus how far the slots' shape at ``lam`` sticks out of the goal region
+    at the centre's distance from the goal (capped at the tree's goal radius):
+    ``max(0, min(|c - g|, r_tree) + radius(lam) - (goal_r - GOAL_FIT_MARGIN_M))``.
+    Zero for the declared shape (whose ``r_tree`` leaves room for it), so the tree
+    reaches the goal (cost 0) only in a shape whose every robot fits the goal region."""
+
+    def __init__(self, base: EuclideanHeuristic, formation: Formation, goal_r: float) -> None:
+        self.base = base
+        self.goal_c = base.goal_c
+        self.goal_r = base.goal_r
+        self.region_r = float(goal_r)
+        self.b0 = formation.bG
+        self.delta = formation.SG[:, :, 2]
+
+    def __call__(self, C: np.ndarray) -> np.ndarray:
+        C = np.atleast_2d(C)
+        lam = C[:, -1]
+        B = self.b0[None, :, :] + lam[:, None, None] * self.delta[None, :, :]
+        rad = np.max(np.linalg.norm(B - B.mean(axis=1, keepdims=True), axis=2), axis=1)
+        d = np.minimum(np.linalg.norm(C[:, :2] - self.goal_c, axis=1), self.goal_r)
+        fit = np.maximum(0.0, d + rad - (self.region_r - GOAL_FIT_MARGIN_M))
+        return self.base(C) + fit
 
 
 class Agent:
@@ -285,6 +317,13 @@ class Agent:
         )
 
     def _make_cost_to_go(self, st: StagePlan, tm: TeamKernel) -> EuclideanHeuristic:
+        base = self._centre_cost_to_go(st, tm)
+        f = st.formation
+        if f.morph:
+            return ShapeCostToGo(base, f, st.goal_r)
+        return base
+
+    def _centre_cost_to_go(self, st: StagePlan, tm: TeamKernel) -> EuclideanHeuristic:
         pl = self.team.scenario.planner
         if pl.heuristic == "geodesic":
             return GeodesicHeuristic(
