@@ -338,9 +338,18 @@ class Agent:
             )
         return EuclideanHeuristic(st.goal_c, st.goal_r_tree)
 
-    def _enter_stage(self, si: int, team_x: list[np.ndarray], tick: int) -> None:
+    def _enter_stage(
+        self,
+        si: int,
+        team_x: list[np.ndarray],
+        tick: int,
+        fit_x: list[np.ndarray] | None = None,
+    ) -> None:
+        """Enter stage ``si`` at ``tick``: its formation fitted to ``fit_x`` (default
+        ``team_x``), its context, and the tree rooted at ``team_x``."""
         mode = self.team.scenario.planner.slot_assignment
-        self.stages[si] = fit_slots(self.team, self.stages[si], team_x, mode)
+        fit = team_x if fit_x is None else fit_x
+        self.stages[si] = fit_slots(self.team, self.stages[si], fit, mode)
         self.stage_index = si
         self._safety_refs = None
         self.ctx = self._stage_context(si)
@@ -665,7 +674,11 @@ class Agent:
             events.append("final goal reached by the plan")
             return False
         pred = self.predictions()
-        self._enter_stage(st.index + 1, team_x, tick)
+        # the slots are fitted to shared data only (the tree's prediction of the robots in
+        # the tree, the hold of the others), not to this tick's broadcast states: an agent
+        # that missed a message must still fit the same formation as the others
+        fit_x = [p if p is not None else self._hold[t] for t, p in enumerate(pred)]
+        self._enter_stage(st.index + 1, team_x, tick, fit_x=fit_x)
         # robots that leave the tree hold where the plan brought them (not their start)
         for t in set(st.active.tolist()) - set(self.stage.active.tolist()):
             p = pred[t]
