@@ -132,27 +132,21 @@ def robustness_trials(opts: StudyOptions) -> Plan:
                 "digest": scenario_digest(sc),
                 "detect_s": INFEASIBLE_DETECT_S,
             }
+            kind, cap = "check", None
             if g.feasible:
-                cap = float(opts.max_duration_s or sc.timing.max_duration_s)
+                kind, cap = "mission", float(opts.max_duration_s or sc.timing.max_duration_s)
                 if quick and opts.max_duration_s is None:
                     cap = min(cap, QUICK_CAP_S)
-                for s in seeds:
-                    trials.append(
-                        Trial(
-                            trial_id(fam, i, FAMILY_SEED, s, "mission", cap),
-                            "robustness_trial",
-                            {**base, "seed": s, "kind": "mission", "max_duration_s": cap},
-                        )
-                    )
-                continue
             for s in seeds:
                 trials.append(
                     Trial(
-                        trial_id(fam, i, FAMILY_SEED, s, "check", None),
+                        trial_id(fam, i, FAMILY_SEED, s, kind, cap),
                         "robustness_trial",
-                        {**base, "seed": s, "kind": "check", "max_duration_s": None},
+                        {**base, "seed": s, "kind": kind, "max_duration_s": cap},
                     )
                 )
+            if g.feasible:
+                continue
             if run_infeasible:
                 trials.append(
                     Trial(

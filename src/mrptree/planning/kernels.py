@@ -290,15 +290,13 @@ def reset_floors(x0, refA, refG, nA, nG, tm, prev, out):  # pragma: no cover - c
     measured below the hard floor then has no plan, the team holds the safety action,
     and no sequence of noisy resets walks a constraint below its hard floor.
     """
-    start_floors(x0, refA, refG, nA, nG, tm, out)
     cur = np.empty(out.shape[0])
     _slacks(x0, refA, refG, nA, nG, tm, cur)
     hard = np.empty(out.shape[0])
     hard_floors(nA, nG, tm, hard)
     for i in range(out.shape[0]):
         if cur[i] >= prev[i]:
-            if prev[i] > out[i]:
-                out[i] = prev[i]
+            out[i] = max(_first_floor(cur[i], hard[i], RATCHET_TOLERANCE_M), prev[i])
         else:
             out[i] = max(cur[i], min(hard[i], prev[i]))
 

@@ -38,6 +38,7 @@ from mrptree.viz.plots import (
     UAV_COLOR,
     UGV_COLORS,
     draw_world,
+    frame_3d,
     new_figure,
     robot_names,
 )
@@ -292,7 +293,7 @@ class MissionFrames:
         fig = self.fig
         ax: Any = fig.add_subplot(111, projection="3d")
         self.ax = ax
-        sx, sy, sz = self.scenario.workspace.size_m
+        sz = self.scenario.workspace.size_m[2]
         faces = []
         shades = []
         for o in self.scenario.workspace.obstacles:
@@ -325,13 +326,7 @@ class MissionFrames:
                 lw=1.2,
                 color="tab:blue" if j == len(self.scenario.mission.stages) - 1 else "tab:red",
             )
-        ax.set_xlim(0, sx)
-        ax.set_ylim(0, sy)
-        ax.set_zlim(0, sz)
-        ax.set_box_aspect((sx, sy, 3 * sz))
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
+        frame_3d(ax, self.scenario)
         self.dyn: list[Any] = []
         self.overlay = fig.text(0.02, 0.97, "", fontsize=8, va="top", family="monospace")
         fig.suptitle(self.scenario.name, fontsize=10)

@@ -227,6 +227,18 @@ def panels(
     return path
 
 
+def frame_3d(ax, scenario: Any) -> None:
+    """Limits, aspect (height drawn 3x) and labels of a 3-D view of the workspace."""
+    sx, sy, sz = scenario.workspace.size_m
+    ax.set_xlim(0, sx)
+    ax.set_ylim(0, sy)
+    ax.set_zlim(0, sz)
+    ax.set_box_aspect((sx, sy, 3 * sz))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+
+
 def view_3d(scenario: Any, log: dict[str, np.ndarray], path: Path, title: str) -> Path:
     fig = new_figure(figsize=(7, 6))
     ax = fig.add_subplot(111, projection="3d")
@@ -263,14 +275,7 @@ def view_3d(scenario: Any, log: dict[str, np.ndarray], path: Path, title: str) -
             lw=1.0,
             label="UGVs" if i == 0 else None,
         )
-    sx, sy, sz = scenario.workspace.size_m
-    ax.set_xlim(0, sx)
-    ax.set_ylim(0, sy)
-    ax.set_zlim(0, sz)
-    ax.set_box_aspect((sx, sy, 3 * sz))
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    frame_3d(ax, scenario)
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
