@@ -204,7 +204,8 @@ class Agent:
         self._x0 = team.initial_states()
         self._hold = [Team.safety_reference(x) for x in self._x0]
         self._anchor = np.zeros(0)
-        """Floors no reset of this stage may go below (see :meth:`_reset_root`)."""
+        """Floors no reset may go below until the team follows a plan again
+        (see :meth:`_reset_root`)."""
         self._enter_stage(0, self._x0, tick=0)
         self.expand(pl.initial_samples)
         self.committed_fp = self.tree.fingerprint()
@@ -707,16 +708,7 @@ class Agent:
             out = np.empty((L, x_meas.size))
             r0A, r0G = self.node_refs(tree.root)
             bad = check_path(
-                x_meas,
-                r0A,
-                r0G,
-                refsA,
-                refsG,
-                st.activeA.size,
-                st.activeG.size,
-                self.tm,
-                L,
-                out,
+                x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size, self.tm, L, out
             )
             if bad >= L:
                 return path

@@ -164,8 +164,9 @@ def fit_slots(
       cannot form up in place. A pair standing inside its planning margin stays relaxed
       (its floor cannot erode, see :func:`mrptree.planning.kernels.reset_floors`).
 
-    Computed from the broadcast states ``team_x`` (shared data), so every robot fits
-    alike.
+    ``team_x`` must be shared data (the initial states; at a stage switch the tree's
+    predictions and the holds, see :meth:`mrptree.agent.Agent._stage_switch`), so that
+    every robot fits alike.
     """
     if mode == "fixed":
         return st
