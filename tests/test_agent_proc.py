@@ -221,7 +221,7 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
         texts = [e["text"] for e in L["events"]]
         assert (
             f"peer {silent_robot} declared dead at tick {last + D + 1} (last heard at tick "
-            f"{last})" in texts
+            f"{last}, by anyone at tick {last})" in texts
         )
         after = [r for r in L["ticks"] if r["tick"] > last + D]
         assert after and all(silent_robot not in r["ids"] for r in after)

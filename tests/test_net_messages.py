@@ -333,3 +333,33 @@ def test_fuzz_guard_counts_everything() -> None:
     assert guard.rejected["mac"] >= expected["mac"]
     assert set(guard.rejected) <= set(m.REASONS)
     assert {"malformed", "mac", "stale", "self", "version", "team"} <= set(guard.rejected)
+
+
+def test_membership_and_resync_fields_round_trip_and_are_validated() -> None:
+    from mrptree.comm.messages import MessageError, TeamMessage, decode, encode
+
+    def m(**kw):
+        return TeamMessage(
+            team_id="t", robot_id=3, tick=10, k=5, state=np.arange(4.0), fingerprint=7,
+            send_time=1.0, **kw,
+        )
+
+    full = m(heard=((2, 7), (1, -1)), removed=((4, 9),), resync=(9, np.ones(4)))
+    for key in (None, b"k" * 16):
+        back = decode(encode(full, key), key, team_id="t", state_sizes={3: 4})
+        assert back == full and back.heard == ((1, -1), (2, 7)) and back.resync[0] == 9
+    # "heard nobody missing" (empty) differs from "does not say" (None)
+    assert decode(encode(m(heard=()), None), None, team_id="t", state_sizes={3: 4}).heard == ()
+    plain = m()
+    assert decode(encode(plain, None), None, team_id="t", state_sizes={3: 4}).heard is None
+    assert len(encode(plain, None)) < len(encode(m(heard=()), None))
+    for bad in (
+        dict(heard=((2, 7), (2, 8))),
+        dict(heard=((70000, 1),)),
+        dict(removed=((1, -5),)),
+        dict(resync=(11, np.ones(4))),
+        dict(resync=(9, np.ones(3))),
+        dict(resync=(9, np.full(4, np.nan))),
+    ):
+        with pytest.raises(MessageError):
+            m(**bad)

@@ -71,7 +71,7 @@ def test_silent_peer_is_removed_exactly_D_ticks_after_its_last_message() -> None
     assert [T for T in range(3, 9) if p.due_for_removal(T)] == [6, 7, 8]
     assert p.due_for_removal(5) == [] and p.due_for_removal(6) == [2]
     texts = p.remove([2], 6)
-    assert texts == ["peer 2 declared dead at tick 6 (last heard at tick 2)"]
+    assert texts == ["peer 2 declared dead at tick 6 (last heard at tick 2, by anyone at tick 2)"]
     assert p.live == {1} and p.removed == {2: 6}
     assert p.due_for_removal(7) == []  # removed once
     # a removed peer's later messages are ignored and counted
@@ -261,3 +261,76 @@ def test_handshake_argument_checks() -> None:
     with pytest.raises(TimeoutError) as ei:
         handshake(ep, lambda: b"x", lambda raw: None, {1, 2}, period_s=0.01, timeout_s=0.05)
     assert ei.value.missing == {1, 2}  # type: ignore[attr-defined]
+
+
+# -- membership by agreement ------------------------------------------------------------------
+def gossip(rid: int, tick: int, heard=(), removed=()) -> TeamMessage:
+    return TeamMessage(
+        team_id="t",
+        robot_id=rid,
+        tick=tick,
+        k=0,
+        state=np.zeros(5),
+        fingerprint=1,
+        send_time=0.0,
+        heard=tuple(heard),
+        removed=tuple(removed),
+    )
+
+
+def test_a_peer_heard_by_another_survivor_is_not_removed() -> None:
+    """Every message of peer 2 to this agent is lost, but peer 1 keeps hearing it: peer 2 is
+    live, and is not removed however long the loss lasts."""
+    p = table(peers=(1, 2), D=3, own_id=0)
+    for t in range(40):
+        p.ingest(gossip(1, t), t, now=float(t))  # peer 1 heard everyone at t - 1
+        assert p.due_for_removal(t) == []
+    assert p.last_heard.get(2, -1) == -1 and p.known[2] == 38
+    # what this agent tells the others: it has not heard 2 itself, but knows it was heard
+    assert p.membership(39) == ((), ())
+    assert p.membership(40) == (((2, 38),), ())
+
+
+def test_survivors_that_got_different_last_messages_remove_at_the_same_tick() -> None:
+    """The failed peer 3's last message (tick 10) reached agent A only; B's last is tick 9.
+    With the gossip of each other's messages, both remove 3 at tick 10 + D + 1."""
+    D = 4
+    A = table(peers=(1, 3), D=D, own_id=0)
+    B = table(peers=(0, 3), D=D, own_id=1)
+    for t in range(11):
+        A.ingest(gossip(3, t), t, now=float(t))
+        if t < 10:
+            B.ingest(gossip(3, t), t, now=float(t))
+    due_a, due_b = [], []
+    for t in range(11, 20):
+        ha, ra = A.membership(t)
+        hb, rb = B.membership(t)
+        B.ingest(gossip(0, t, ha, ra), t, now=float(t))
+        A.ingest(gossip(1, t, hb, rb), t, now=float(t))
+        if A.due_for_removal(t) and 3 in A.live:
+            due_a.append(t)
+            A.remove([3], t)
+        if B.due_for_removal(t) and 3 in B.live:
+            due_b.append(t)
+            B.remove([3], t)
+    assert due_a == due_b == [10 + D + 1]
+    assert B.known[3] == 10 and B.last_heard[3] == 9
+    # the old rule (own last_heard only) would have removed 3 one tick apart
+    assert B.last_heard[3] + D + 1 != due_a[0]
+
+
+def test_a_removal_made_elsewhere_is_adopted_and_a_removed_agent_knows() -> None:
+    p = table(peers=(1, 2), D=50, own_id=0)
+    p.ingest(gossip(1, 5, removed=((2, 4),)), 5, now=5.0)
+    assert p.due_for_removal(5) == [2]
+    (text,) = p.remove([2], 5)
+    assert "adopted" in text and p.adopted == 1
+    p.ingest(gossip(1, 6, removed=((0, 6), (2, 4))), 6, now=6.0)
+    assert p.removed_by == {1: 6}
+
+
+def test_a_sender_that_does_not_report_membership_vouches_for_nobody() -> None:
+    p = table(peers=(1, 2), D=3, own_id=0)
+    for t in range(8):
+        p.ingest(msg(1, t), t, now=float(t))  # no heard field
+    assert p.known.get(2, -1) == -1 and p.due_for_removal(7) == [2]

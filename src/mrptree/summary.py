@@ -128,6 +128,12 @@ class LaunchSection:
     """The agents' options (:class:`mrptree.net.options.AgentOptions` as a mapping)."""
     error: str | None = None
     """Why the launch failed (an agent died, a timeout, an interruption), None if it did not."""
+    false_removals: int = 0
+    """Robots removed from the team although they were not killed (live robots lost)."""
+    adopted_removals: int = 0
+    """Removals a survivor took over from a peer's message instead of deciding them itself."""
+    overruns: int = 0
+    """Realtime cycles, over all robots, that ended after their 0.1 s slot."""
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ Frame layout (all multi-byte numbers inside the msgpack body)::
 
     [version, team_id, robot_id, tick, k, kind, fingerprint, send_time, state]
     [version, team_id, robot_id, tick, k, kind, fingerprint, send_time, state, sigma]
+    [version, team_id, robot_id, tick, k, kind, fingerprint, send_time, state, sigma, ext]
 
 ``state`` is a msgpack ``bin`` holding the float64 little-endian state vector (8 bytes per entry).
 The optional tenth element ``sigma`` is the sender's position-error std in metres (a float,
@@ -19,6 +20,19 @@ finite, in ``[0, MAX_POSITION_SIGMA_M]``), what the planners size their margins 
 without it (``position_sigma_m`` None) is encoded with nine elements, byte for byte as before
 the field existed, and a nine-element frame decodes with ``position_sigma_m`` None (same
 protocol version: the field is an optional extension).
+
+The optional eleventh element ``ext`` (``sigma`` is then nil when not reported) is a msgpack map
+with the membership and resync fields of :mod:`mrptree.net.peers`, each optional:
+
+* ``"h"`` (*heard*): ``bin`` of ``(uint16 robot, int32 tick)`` records, little-endian: the peers
+  the sender has not heard from at ``tick - 1`` or later, with the last tick it knows they were
+  heard at (its own and its peers' reports; -1: never). A peer absent from ``h`` was heard at
+  ``tick - 1`` or later (an empty ``h``: every peer was); no ``h``: the sender does not say;
+* ``"r"`` (*removed*): same layout: the peers the sender has removed and the tick of removal;
+* ``"y"`` (*resync*): ``[base_tick, state_bin]``: the agreed resync the sender takes part in and
+  its own state broadcast at ``base_tick`` (float64 little-endian, the sender's state size).
+
+A message without any of them is encoded as before (nine or ten elements).
 
 Authentication policy is symmetric and strict: a receiver configured with a key accepts only
 frames flagged ``0x01`` whose tag verifies (a missing or wrong tag is rejected with reason
@@ -105,6 +119,8 @@ _FLAG_AUTH = 0x01
 _MAC_LEN = 32
 _N_FIELDS = 9
 _N_FIELDS_SIGMA = 10
+_N_FIELDS_EXT = 11
+_PAIR = np.dtype([("robot", "<u2"), ("tick", "<i4")])
 _UINT64_MAX = 2**64 - 1
 
 _log = logging.getLogger("mrptree.net")
@@ -168,6 +184,13 @@ class TeamMessage:
     kind: str = "state"
     position_sigma_m: float | None = None
     """The sender's position-error std (m), when it reports one (optional wire field)."""
+    heard: tuple[tuple[int, int], ...] | None = None
+    """``(robot, tick)``: peers not heard at ``tick - 1`` or later, their last known tick
+    (None: the sender does not report what it heard; empty: it heard every peer)."""
+    removed: tuple[tuple[int, int], ...] = ()
+    """``(robot, tick)``: peers the sender removed, and when."""
+    resync: tuple[int, np.ndarray] | None = None
+    """``(base_tick, own state at base_tick)`` of the agreed resync the sender takes part in."""
 
     def __post_init__(self) -> None:
         fp = self.fingerprint
@@ -209,6 +232,31 @@ class TeamMessage:
             if not 0.0 <= sig <= MAX_POSITION_SIGMA_M:
                 raise MessageError("range", f"position_sigma_m outside [0, {MAX_POSITION_SIGMA_M}]")
             object.__setattr__(self, "position_sigma_m", sig)
+        if self.heard is not None:
+            object.__setattr__(self, "heard", _pairs(self.heard, "heard"))
+        object.__setattr__(self, "removed", _pairs(self.removed, "removed"))
+        if self.resync is not None:
+            try:
+                base, xs = self.resync
+                xs = np.array(xs, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise MessageError("malformed", "resync must be (base_tick, state)") from None
+            if not _is_int(base) and not isinstance(base, np.integer):
+                raise MessageError("malformed", "resync base tick must be an int")
+            base = int(base)
+            if not 0 <= base <= max(int(self.tick), 0):
+                raise MessageError("range", f"resync base tick {base} outside [0, {self.tick}]")
+            if xs.shape != state.shape:
+                raise MessageError("size", "resync state differs in size from the state")
+            if not np.all(np.isfinite(xs)):
+                raise MessageError("nonfinite", "resync state contains NaN or inf")
+            xs.flags.writeable = False
+            object.__setattr__(self, "resync", (base, xs))
+
+    @property
+    def has_ext(self) -> bool:
+        """Whether the message carries any of the membership/resync fields."""
+        return self.heard is not None or bool(self.removed) or self.resync is not None
 
     def _key(self) -> tuple[Any, ...]:
         return (
@@ -221,6 +269,9 @@ class TeamMessage:
             self.send_time,
             self.state.tobytes(),
             self.position_sigma_m,
+            self.heard,
+            self.removed,
+            None if self.resync is None else (self.resync[0], self.resync[1].tobytes()),
         )
 
     def __eq__(self, other: object) -> bool:
@@ -230,6 +281,65 @@ class TeamMessage:
 
     def __hash__(self) -> int:
         return hash(self._key())
+
+
+def _pairs(v: Any, name: str) -> tuple[tuple[int, int], ...]:
+    """Validated ``(robot, tick)`` records, sorted by robot (one per robot)."""
+    try:
+        out = tuple(sorted((int(r), int(t)) for r, t in v))
+    except (TypeError, ValueError):
+        raise MessageError("malformed", f"{name} must be (robot, tick) pairs") from None
+    if len({r for r, _ in out}) != len(out):
+        raise MessageError("malformed", f"{name} names a robot twice")
+    for r, t in out:
+        if not 0 <= r < MAX_ROBOTS or not -1 <= t < 2**31:
+            raise MessageError("range", f"{name} record ({r}, {t}) out of range")
+    return out
+
+
+def _pack_pairs(pairs: tuple[tuple[int, int], ...]) -> bytes:
+    return np.array([tuple(p) for p in pairs], dtype=_PAIR).tobytes()
+
+
+def _unpack_pairs(b: object, name: str) -> tuple[tuple[int, int], ...]:
+    if not isinstance(b, bytes) or len(b) % _PAIR.itemsize:
+        raise MessageError("malformed", f"{name} is not a (uint16, int32) record string")
+    a = np.frombuffer(b, dtype=_PAIR)
+    return _pairs(zip(a["robot"].tolist(), a["tick"].tolist(), strict=True), name)
+
+
+def _ext_fields(msg: TeamMessage) -> dict[str, Any]:
+    ext: dict[str, Any] = {}
+    if msg.heard is not None:
+        ext["h"] = _pack_pairs(msg.heard)
+    if msg.removed:
+        ext["r"] = _pack_pairs(msg.removed)
+    if msg.resync is not None:
+        ext["y"] = [int(msg.resync[0]), np.ascontiguousarray(msg.resync[1], "<f8").tobytes()]
+    return ext
+
+
+def _parse_ext(ext: object) -> dict[str, Any]:
+    """The eleventh element -> TeamMessage keyword arguments (types checked here)."""
+    if not isinstance(ext, dict) or not set(ext) <= {"h", "r", "y"}:
+        raise MessageError("malformed", "extension must be a map with keys h, r, y")
+    out: dict[str, Any] = {}
+    if "h" in ext:
+        out["heard"] = _unpack_pairs(ext["h"], "heard")
+    if "r" in ext:
+        out["removed"] = _unpack_pairs(ext["r"], "removed")
+    if "y" in ext:
+        y = ext["y"]
+        if (
+            not isinstance(y, list)
+            or len(y) != 2
+            or not _is_int(y[0])
+            or not isinstance(y[1], bytes)
+            or len(y[1]) % 8
+        ):
+            raise MessageError("malformed", "resync must be [base_tick, float64 bytes]")
+        out["resync"] = (y[0], np.frombuffer(y[1], dtype="<f8").astype(np.float64))
+    return out
 
 
 def _check_key(key: bytes | None) -> bytes | None:
@@ -262,8 +372,11 @@ def encode(msg: TeamMessage, key: bytes | None) -> bytes:
         float(msg.send_time),
         np.ascontiguousarray(msg.state, dtype="<f8").tobytes(),
     ]
-    if msg.position_sigma_m is not None:
-        fields.append(float(msg.position_sigma_m))
+    ext = _ext_fields(msg)
+    if msg.position_sigma_m is not None or ext:
+        fields.append(None if msg.position_sigma_m is None else float(msg.position_sigma_m))
+    if ext:
+        fields.append(ext)
     body = msgpack.packb(fields, use_bin_type=True)
     if key is None:
         frame = bytes((_FLAG_PLAIN,)) + body
@@ -322,12 +435,15 @@ def _decode(
     fields = _unpack(body)
     if fields[0] != PROTOCOL_VERSION:
         raise MessageError("version", f"protocol version {fields[0]}, expected {PROTOCOL_VERSION}")
-    if len(fields) not in (_N_FIELDS, _N_FIELDS_SIGMA):
+    if len(fields) not in (_N_FIELDS, _N_FIELDS_SIGMA, _N_FIELDS_EXT):
         raise MessageError(
-            "malformed", f"{len(fields)} fields, expected {_N_FIELDS} or {_N_FIELDS_SIGMA}"
+            "malformed",
+            f"{len(fields)} fields, expected {_N_FIELDS}, {_N_FIELDS_SIGMA} or {_N_FIELDS_EXT}",
         )
     _, m_team, robot_id, tick, k, kind, fingerprint, send_time, state_bin = fields[:_N_FIELDS]
-    sigma = fields[_N_FIELDS] if len(fields) == _N_FIELDS_SIGMA else None
+    sigma = fields[_N_FIELDS] if len(fields) >= _N_FIELDS_SIGMA else None
+    if len(fields) == _N_FIELDS_SIGMA and sigma is None:
+        raise MessageError("malformed", "position_sigma_m must be a float")
     if sigma is not None and not isinstance(sigma, float):
         # encode always writes a msgpack float; anything else is not this field
         raise MessageError("malformed", "position_sigma_m must be a float")
@@ -357,6 +473,13 @@ def _decode(
         raise MessageError("nonfinite", "state contains NaN or inf")
     if np.any(np.abs(state) > max_abs_state):
         raise MessageError("range", f"|state| exceeds {max_abs_state}")
+    ext = _parse_ext(fields[_N_FIELDS_EXT - 1]) if len(fields) == _N_FIELDS_EXT else {}
+    if "resync" in ext:
+        xs = ext["resync"][1]
+        if xs.shape != state.shape:
+            raise MessageError("size", f"robot {robot_id} sent a resync state of another size")
+        if np.all(np.isfinite(xs)) and np.any(np.abs(xs) > max_abs_state):
+            raise MessageError("range", f"|resync state| exceeds {max_abs_state}")
     return TeamMessage(
         team_id=m_team,
         robot_id=robot_id,
@@ -367,6 +490,7 @@ def _decode(
         send_time=float(send_time),
         kind=kind,
         position_sigma_m=None if sigma is None else float(sigma),
+        **ext,
     )
 
 

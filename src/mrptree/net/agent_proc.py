@@ -70,20 +70,24 @@ agent stops with :data:`EXIT_CONFIG` rather than run an inconsistent team.
 Peer failure (the agreed removal rule, :mod:`mrptree.net.peers`)
 -----------------------------------------------------------------
 Each agent keeps ``last_heard[p]``, the highest tick of an authenticated state message from peer
-``p`` (late messages count: the question is whether ``p`` is alive, not whether it was in time).
-At tick ``T``, after the exchange, every peer with ``T - last_heard[p] > D`` ticks,
-``D = ceil(dead_after_s / cycle_s)``, is removed: ``TickCore.remove_peers(dead, states_T, T)`` with
-the survivors' states of tick ``T`` (own, received, and the tree's prediction for survivors whose
-message is missing), and the cycle of ``T`` then runs on the new team (all survivors expanded the
-same samples in the reset). Between the last message and ``T`` the peer is
-predicted. The rule depends only on the tick of the peer's last message, which every survivor
-receives (a publish reaches all subscribers or, under injected loss, none; the lockstep waits
-make ``T`` arrive many timeouts after that message, long after any delayed copy), so survivors
-remove the peer at the same tick and from the same states. Should they still disagree (a message
-that reached only some survivors), the fingerprints differ, the mismatch is detected and the
-resync machinery recovers. A peer that has sent ``bye`` is finished, not dead; a removed peer's
-later messages are ignored (counted as ``from_removed``). Each detection is written to the log
-(``"peer 3 declared dead at tick 305 (last heard at tick 294)"``).
+``p`` (late messages count: the question is whether ``p`` is alive, not whether it was in time),
+and ``known[p]``, the highest tick at which anyone heard ``p``: every state message carries the
+sender's view (``heard``: the peers it has not heard at ``tick - 1`` or later, with its
+``known``; ``removed``: its removals). At tick ``T``, after the exchange, every peer with
+``T - known[p] > D`` ticks, ``D = ceil(dead_after_s / cycle_s)``, is removed:
+``TickCore.remove_peers(dead, states_T, T)`` with the survivors' states of tick ``T`` (own,
+received, and the tree's prediction for survivors whose message is missing), and the cycle of
+``T`` then runs on the new team (all survivors expanded the same samples in the reset). Between
+the last message and ``T`` the peer is predicted. A peer is thus removed only when no survivor
+has heard it for ``D`` ticks (a message lost on the way to one survivor does not remove a live
+peer), and a failed peer whose last message reached only some survivors is removed by all at the
+same tick (the ones that got it say so within ``D`` ticks). A removal a survivor learns of from a
+peer's ``removed`` and has not made is adopted at once (``adopted_removals``); the trees then
+differ, the fingerprints show it and the resync brings them together. A robot that finds itself
+in a peer's ``removed`` stops (reason ``removed_by_team``, :data:`EXIT_REMOVED`, no ``bye``). A
+peer that has sent ``bye`` is finished, not dead; a removed peer's later messages are ignored
+(counted as ``from_removed``). Each detection is written to the log (``"peer 3 declared dead at
+tick 305 (last heard at tick 294, by anyone at tick 294)"``).
 
 End of the run
 --------------
@@ -168,6 +172,7 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_OK",
     "EXIT_PARENT_GONE",
+    "EXIT_REMOVED",
     "AgentOutcome",
     "AgentProcess",
     "fault_seed_for",
@@ -182,6 +187,7 @@ EXIT_OK = 0
 EXIT_HANDSHAKE = 3
 EXIT_PARENT_GONE = 4
 EXIT_CONFIG = 5
+EXIT_REMOVED = 6
 EXIT_INTERRUPTED = 130
 _EXIT_CODES = {
     "complete": EXIT_OK,
@@ -191,6 +197,7 @@ _EXIT_CODES = {
     "handshake_timeout": EXIT_HANDSHAKE,
     "parent_gone": EXIT_PARENT_GONE,
     "config_mismatch": EXIT_CONFIG,
+    "removed_by_team": EXIT_REMOVED,
 }
 NORMAL_ENDS = ("complete", "max_duration", "stalled", "peer_end")
 BYE_REPEATS = 3
@@ -239,8 +246,8 @@ class _Publisher:
         self.position_sigma_m: float | None = None
         """Declared position-error std sent with every message (None: not sent)."""
         self._lock = threading.Lock()
-        self.last_fields: tuple[int, int, int, np.ndarray] | None = None
-        """(tick, k, fingerprint, state) of the last state message."""
+        self.last_fields: tuple[int, int, int, np.ndarray, dict[str, Any]] | None = None
+        """(tick, k, fingerprint, state, extension fields) of the last state message."""
         self.published = self.message_bytes = 0
         self.state_published = self.state_bytes = self.state_dropped = 0
 
@@ -248,7 +255,16 @@ class _Publisher:
         stats = getattr(self.transport, "stats", None)
         return int(stats.get("dropped", 0)) if isinstance(stats, dict) else 0
 
-    def _send(self, kind: str, tick: int, k: int, fp: int, state: np.ndarray) -> None:
+    def _send(
+        self,
+        kind: str,
+        tick: int,
+        k: int,
+        fp: int,
+        state: np.ndarray,
+        ext: dict[str, Any] | None = None,
+    ) -> None:
+        ext = ext or {}
         msg = TeamMessage(
             team_id=self.team_id,
             robot_id=self.robot_id,
@@ -259,6 +275,7 @@ class _Publisher:
             send_time=time.time(),
             kind=kind,
             position_sigma_m=self.position_sigma_m,
+            **ext,
         )
         data = encode(msg, self.key)
         lost0 = self._dropped()
@@ -266,14 +283,18 @@ class _Publisher:
         self.published += 1
         self.message_bytes += len(data)
         if kind == "state":
-            self.last_fields = (tick, k, fp, state)
+            self.last_fields = (tick, k, fp, state, ext)
             self.state_published += 1
             self.state_bytes += len(data)
             self.state_dropped += self._dropped() > lost0
 
-    def state(self, tick: int, k: int, fp: int, state: np.ndarray) -> None:
+    def state(
+        self, tick: int, k: int, fp: int, state: np.ndarray, ext: dict[str, Any] | None = None
+    ) -> None:
+        """A state message; ``ext``: the membership/resync fields of
+        :class:`~mrptree.comm.messages.TeamMessage` (``heard``, ``removed``, ``resync``)."""
         with self._lock:
-            self._send("state", tick, k, fp, state)
+            self._send("state", tick, k, fp, state, ext)
 
     def bye(self, tick: int, k: int, fp: int, state: np.ndarray) -> None:
         with self._lock:
@@ -394,6 +415,7 @@ class AgentProcess:
             [i for i in range(n) if i != robot_id],
             dead_after_ticks=dead_after_ticks(opts.dead_after_s, self.cycle_s),
             recover_from_heartbeats=opts.recover_from_heartbeats,
+            own_id=robot_id,
         )
         self.guard = MessageGuard(self.team_id, key, self.team0.state_sizes, robot_id)
         self.pub = _Publisher(transport, self.team_id, robot_id, key)
@@ -646,8 +668,17 @@ class AgentProcess:
         meas = self.sim.measured()
         true = self.sim.true_states()
         own = meas[self.own_t0]
-        self.pub.state(tick, self.agent.k, self.agent.committed_fp, own)
+        heard, removed = self.peers.membership(tick)
+        self.pub.state(
+            tick, self.agent.k, self.agent.committed_fp, own, {"heard": heard, "removed": removed}
+        )
         msgs = self._gather(tick, t_start)
+        if self.peers.removed_by:
+            # the team has removed this robot: it is no longer planned for, so it stops here
+            # (holds its last reference: the process ends, no bye) and says by whom
+            by = ", ".join(f"robot {r} at tick {t}" for r, t in sorted(self.peers.removed_by.items()))
+            self._event(tick, f"removed from the team by {by}")
+            raise _Stop("removed_by_team")
         self.recovered += sum(m.kind == "heartbeat" for m in msgs.values())
         self.core.accept(tick, list(msgs.values()))
         states = {p: np.asarray(m.state) for p, m in msgs.items()}
@@ -867,6 +898,8 @@ class AgentProcess:
             "rejected": dict(self.guard.rejected),
             "accepted": int(self.guard.accepted),
             "from_removed": p.from_removed,
+            "adopted_removals": p.adopted,
+            "removed_by": {str(k): v for k, v in p.removed_by.items()},
             "heartbeats": p.heartbeats,
             "overflow_future": p.overflow,
             **self.pub.counters(),

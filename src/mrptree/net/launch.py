@@ -784,6 +784,9 @@ def _per_robot(lg: _Logs, sc: Scenario, killed: set[int]) -> dict[str, Any]:
             "resyncs": int(src.get("resyncs", 0)),
             "k_clamps": int(src.get("k_clamps", 0)),
             "declared_dead": {k: int(v) for k, v in (e or {}).get("dead", {}).items()},
+            "adopted_removals": int((e or {}).get("adopted_removals", 0)),
+            "removed_by": {k: int(v) for k, v in (e or {}).get("removed_by", {}).items()},
+            "overruns": int(src.get("overruns", 0)),
             "events": [ev["text"] for ev in lg.L[rid]["events"]],
         }
     return out
@@ -803,6 +806,7 @@ def _dead(lg: _Logs, sc: Scenario, per_robot: Mapping[str, Any]) -> list[dict[st
         d["removed_at_tick"] = min(ticks)
         d["removed_at_s"] = round(min(ticks) * sc.timing.cycle_s, 3)
         d["agreed"] = len(ticks) == 1
+        d["killed"] = bool(per_robot[str(d["robot"])]["killed"])
         last = lg.last_rec(d["robot"])
         d["last_tick_logged"] = None if last is None else int(last["tick"])
     return [dead[k] for k in sorted(dead)]
@@ -864,6 +868,28 @@ def _ending(
     return reason, lead_end.get("failure_reason") or reason
 
 
+def _completion(lg: _Logs, sc: Scenario, killed: set[int]) -> tuple[int | None, int | None]:
+    """``(robot, tick)`` of the mission's completion, ``(None, None)`` if it did not complete.
+
+    A robot's ``complete`` counts only if it reached every stage (its end record) and its final
+    team is every robot that was not killed: a robot that completed on a team it had split from
+    (live peers removed) has not completed the team's mission.
+    """
+    n_stages = len(sc.mission.stages)
+    alive = {r for r in range(lg.team.n) if r not in killed}
+    best: tuple[int | None, int | None] = (None, None)
+    for rid in lg.order:
+        e = lg.ends.get(rid)
+        ticks = [int(r["tick"]) for r in lg.L[rid]["ticks"] if r["complete"]]
+        if e is None or not ticks:
+            continue
+        if len(e.get("stage_reached", {})) < n_stages or not alive <= set(e.get("ids", [])):
+            continue
+        if best[1] is None or min(ticks) < best[1]:
+            best = (rid, min(ticks))
+    return best
+
+
 def merge_logs(
     out_dir: str | Path,
     scenario: Scenario,
@@ -895,16 +921,23 @@ def merge_logs(
     dead = _dead(lg, sc, per_robot)
     dead_ids = {d["robot"] for d in dead}
     survivors = [r for r in range(team.n) if r not in killed and r not in dead_ids and r in lg.ends]
-    complete = [
-        int(r["tick"]) for rid in range(team.n) for r in lg.L[rid]["ticks"] if r["complete"]
-    ]
-    complete_tick = min(complete) if complete else None
+    completer, complete_tick = _completion(lg, sc, killed)
+    if completer is not None:  # the stages as the robot that saw the mission complete saw them
+        le = lg.ends[completer]
     end_reason, failure = _ending(lg, le, complete_tick)
+    if complete_tick is None and any(r["complete"] for rid in lg.L for r in lg.L[rid]["ticks"]):
+        failure = (
+            "completed only by a robot whose team had lost a live robot or missed a stage"
+            + (f" ({failure})" if failure else "")
+        )
     section = LaunchSection(
         lead_robot=lead_id,
         control_steps=safety.control_steps,
         dead=dead,
         per_robot=per_robot,
+        false_removals=sum(not d["killed"] for d in dead),
+        adopted_removals=sum(p["adopted_removals"] for p in per_robot.values()),
+        overruns=sum(p["overruns"] for p in per_robot.values()),
         **dict(launch or {}),
     )
     summary = build_summary(

@@ -292,6 +292,8 @@ def one_line(s: RunSummary, out: Path) -> str:
     )
     dead = "; ".join(
         f"robot {d['robot']} ({d['name']}) declared dead at {d['removed_at_s']} s"
+        + ("" if d.get("killed", True) else " (live: a false removal)")
+        + ("" if d.get("agreed", True) else " (removal ticks disagree)")
         for d in s.launch.dead
     )
     status = (
@@ -307,6 +309,7 @@ def one_line(s: RunSummary, out: Path) -> str:
         f"mismatches {net.fingerprint_mismatches}, disagreeing ticks "
         f"{net.fingerprint_disagreement_ticks}, dropped {net.messages_dropped}, late "
         f"{net.messages_late}, rejected {sum(net.messages_rejected.values())}"
+        + (f", overruns {s.launch.overruns}" if s.launch.mode == "realtime" else "")
         + (f"; {dead}" if dead else "")
         + f"; wall {'n/a' if s.wall_time_s is None else f'{s.wall_time_s} s'} -> {out}"
     )

@@ -8,13 +8,22 @@ messages of this tick have come (:meth:`PeerTable.take`), whom to wait for and h
 Nothing here touches a transport, a clock or the planner, so the rule is tested on its own
 (tests/test_peers.py).
 
-The removal rule: ``last_heard[p]`` is the highest tick of a state message from peer ``p`` (a
-late one counts: the question is whether ``p`` is alive, not whether it was in time; a liveness
-heartbeat counts too when it stands in for a lost state message). At tick ``T`` every live,
-unfinished peer with ``T - last_heard[p] > D`` ticks is removed. The rule reads only the tick of
-the peer's last message, which every survivor receives, so the survivors remove the peer at the
-same tick. A peer that sent ``bye`` is finished, not dead; a removed peer's later messages are
-ignored.
+The removal rule (membership by agreement): ``last_heard[p]`` is the highest tick of a state
+message from peer ``p`` (a late one counts: the question is whether ``p`` is alive, not whether it
+was in time; a liveness heartbeat counts too when it stands in for a lost state message).
+``known[p]`` is the highest tick at which *anyone* heard ``p``: this agent's ``last_heard`` and
+what the peers report in their messages (the ``heard`` field: every peer a sender has not heard at
+``tick - 1`` or later, with its own ``known``; a peer absent from it was heard at ``tick - 1`` or
+later). At tick ``T`` every live, unfinished peer with ``T - known[p] > D`` ticks is removed. So a
+peer is removed only when no survivor has heard it for ``D`` ticks: messages lost on the way to
+one survivor do not remove a live peer (the others vouch for it), and the survivors remove a
+failed peer at the same tick even when its last message reached only some of them (those that
+got it say so in the next ``D`` ticks). Each message also carries the sender's removals
+(``removed``); a survivor that learns of a removal it has not made adopts it at once (counted in
+``adopted``: the removal ticks then differ, the trees' fingerprints too, and the resync brings
+them together), so a disagreement about the team is resolved, not carried. An agent that finds
+itself in a peer's ``removed`` has been left by the team (``removed_by``). A peer that sent
+``bye`` is finished, not dead; a removed peer's later messages are ignored.
 """
 
 from __future__ import annotations
@@ -91,6 +100,7 @@ class PeerTable:
     dead_after_ticks : ``D`` of the removal rule
     recover_from_heartbeats : a liveness heartbeat stands in for a lost state message
     max_pending : how far ahead (ticks) messages are buffered
+    own_id : this agent's robot id (to notice that a peer removed it)
     """
 
     def __init__(
@@ -100,6 +110,7 @@ class PeerTable:
         dead_after_ticks: int,
         recover_from_heartbeats: bool = True,
         max_pending: int = MAX_PENDING_TICKS,
+        own_id: int | None = None,
     ) -> None:
         self.live: set[int] = {int(p) for p in peer_ids}
         self.D = int(dead_after_ticks)
@@ -120,6 +131,14 @@ class PeerTable:
         """Start-up: the wall time each peer announced it was ready."""
         self.initial_fp: dict[int, int] = {}
         """Start-up: each peer's initial tree fingerprint."""
+        self.known: dict[int, int] = {}
+        """Highest tick at which anyone (this agent or a peer's report) heard each peer."""
+        self.own_id = None if own_id is None else int(own_id)
+        self._adopt: set[int] = set()
+        """Peers some survivor removed that this agent has not removed yet."""
+        self.removed_by: dict[int, int] = {}
+        """Peer -> tick at which it removed this agent (the team has left it)."""
+        self.adopted = 0
         self.late = 0
         self.from_removed = 0
         self.heartbeats = 0
@@ -130,6 +149,37 @@ class PeerTable:
         if tick > self.last_heard.get(rid, -1):
             self.last_heard[rid] = tick
             self.arrival[rid] = now
+        if tick > self.known.get(rid, -1):
+            self.known[rid] = tick
+
+    def _gossip(self, rid: int, m: PeerMessage) -> None:
+        """What ``rid``'s message says about the other robots (membership by agreement)."""
+        tick = int(m.tick)
+        if tick < 0:
+            return
+        for p, t in getattr(m, "removed", ()):
+            if p == self.own_id:
+                self.removed_by.setdefault(rid, int(t))
+            elif p in self.live:
+                self._adopt.add(p)
+        reported = getattr(m, "heard", None)
+        if reported is None:  # the sender does not say whom it heard
+            return
+        heard = dict(reported)
+        gone = {p for p, _ in getattr(m, "removed", ())}
+        for p in self.live:
+            if p == rid or p in gone:
+                continue
+            t = heard.get(p, tick - 1)
+            if t > self.known.get(p, -1):
+                self.known[p] = t
+
+    def membership(self, tick: int) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+        """``(heard, removed)`` for this agent's message of ``tick`` (see the module docstring)."""
+        heard = tuple(
+            (p, self.known.get(p, -1)) for p in sorted(self.live) if self.known.get(p, -1) < tick - 1
+        )
+        return heard, tuple(sorted(self.removed.items()))
 
     def _keep(self, m: PeerMessage, cur_tick: int) -> bool:
         return cur_tick <= m.tick <= max(cur_tick, 0) + self.max_pending
@@ -148,6 +198,7 @@ class PeerTable:
             self.finished[rid] = int(m.tick)
             return Verdict.BYE
         self._heard(rid, int(m.tick), now)
+        self._gossip(rid, m)
         self.last_state[rid] = np.asarray(m.state)
         if m.tick < cur_tick:
             self.late += 1
@@ -170,6 +221,7 @@ class PeerTable:
             # a liveness heartbeat repeats the fields of the sender's last state message: it
             # stands in for that message if the message itself was lost
             self._heard(rid, int(m.tick), now)
+            self._gossip(rid, m)
             if self._keep(m, cur_tick) and rid not in self.pending.get(int(m.tick), {}):
                 self.pending.setdefault(int(m.tick), {})[rid] = m
         return Verdict.STARTUP if m.tick < 0 else Verdict.HEARTBEAT
@@ -224,11 +276,13 @@ class PeerTable:
         return {p: got[p] for p in sorted(got) if p in self.live}
 
     def due_for_removal(self, tick: int) -> list[int]:
-        """The agreed removal rule: live, unfinished peers silent for more than ``D`` ticks."""
+        """The agreed removal rule: live, unfinished peers nobody has heard for more than ``D``
+        ticks, and the live peers another survivor has removed (adopted)."""
         return sorted(
             p
             for p in self.live
-            if p not in self.finished and tick - self.last_heard.get(p, -1) > self.D
+            if p in self._adopt
+            or (p not in self.finished and tick - self.known.get(p, -1) > self.D)
         )
 
     def remove(self, dead: Iterable[int], tick: int) -> list[str]:
@@ -237,9 +291,14 @@ class PeerTable:
         for p in sorted(dead):
             self.live.discard(p)
             self.removed[p] = tick
+            how = ""
+            if p in self._adopt:
+                self._adopt.discard(p)
+                self.adopted += 1
+                how = ", adopted from a peer's removal"
             texts.append(
-                f"peer {p} declared dead at tick {tick} "
-                f"(last heard at tick {self.last_heard.get(p, -1)})"
+                f"peer {p} declared dead at tick {tick} (last heard at tick "
+                f"{self.last_heard.get(p, -1)}, by anyone at tick {self.known.get(p, -1)}{how})"
             )
         return texts
 
