@@ -344,7 +344,7 @@ def test_membership_and_resync_fields_round_trip_and_are_validated() -> None:
             send_time=1.0, **kw,
         )
 
-    full = m(heard=((2, 7), (1, -1)), removed=((4, 9),), resync=(9, np.ones(4)))
+    full = m(heard=((2, 7), (1, -1)), removed=((4, 9),), resync=(9, 40, 1, np.ones(4)))
     for key in (None, b"k" * 16):
         back = decode(encode(full, key), key, team_id="t", state_sizes={3: 4})
         assert back == full and back.heard == ((1, -1), (2, 7)) and back.resync[0] == 9
@@ -357,9 +357,11 @@ def test_membership_and_resync_fields_round_trip_and_are_validated() -> None:
         dict(heard=((2, 7), (2, 8))),
         dict(heard=((70000, 1),)),
         dict(removed=((1, -5),)),
-        dict(resync=(11, np.ones(4))),
-        dict(resync=(9, np.ones(3))),
-        dict(resync=(9, np.full(4, np.nan))),
+        dict(resync=(11, 40, 0, np.ones(4))),
+        dict(resync=(9, 40, 0, np.ones(3))),
+        dict(resync=(9, 40, 0, np.full(4, np.nan))),
+        dict(resync=(9, -1, 0, np.ones(4))),
+        dict(resync=(9, np.ones(4))),
     ):
         with pytest.raises(MessageError):
             m(**bad)

@@ -197,6 +197,12 @@ class Agent:
         self._resync_at: int | None = None
         self._corr_cache: tuple | None = None
         self.resyncs = 0
+        self.reset_samples: int | None = None
+        """At most this many samples are expanded at once when the tree is reset (a resync, a
+        stage switch, a removal); None: the scenario's ``initial_samples``. A realtime agent
+        sets it so that no cycle blocks: the tree then grows by the cycle's budget."""
+        self.hold_cycles = 0
+        """Cycles spent holding the safety action while the team agrees on a resync."""
         self.extra_obstacles = np.zeros((0, 6))
         self.ids: list[int] = list(team.order)
         """Robot ids (scenario indices of the original team) in the current team order."""
@@ -414,7 +420,87 @@ class Agent:
         while si < len(self.stages) - 1 and self.stages[si].active.size == 0:
             si += 1
         self._enter_stage(si, team_x, tick)
-        self.expand(sc.planner.initial_samples)
+        self._expand_reset()
+        self.committed_fp = self.tree.fingerprint()
+
+    def _expand_reset(self) -> None:
+        """The expansion after a reset: ``initial_samples``, capped by :attr:`reset_samples`."""
+        n = self.team.scenario.planner.initial_samples
+        self.expand(n if self.reset_samples is None else min(n, self.reset_samples))
+
+    def hold(self, tick: int, hold_x: list[np.ndarray | None], team_meas) -> CycleResult:
+        """A cycle of the agreed resync's wait (:class:`mrptree.tick.Resync`): every robot
+        takes the safety action latched at its state ``hold_x`` of the resync's base tick
+        (the own one is always known; None: the robot's latest state), the tree is left as
+        it is (it is replaced at the reset) and nothing is expanded."""
+        self.tick = tick
+        self.hold_cycles += 1
+        nA = self.team.nA
+        refA = np.array(self._hold[:nA]).reshape(nA, 4).copy()
+        refG = np.array(self._hold[nA:]).reshape(self.team.nG, 3).copy()
+        for t in self.stage.active:
+            x = hold_x[t] if hold_x[t] is not None else team_meas[t]
+            if x is None:
+                continue
+            if t < nA:
+                refA[t] = Team.safety_reference(np.asarray(x))
+            else:
+                refG[t - nA] = Team.safety_reference(np.asarray(x))
+        self.fp_history[tick] = self.committed_fp
+        self.events.append((tick, "holding for the agreed resync"))
+        return CycleResult(
+            tick=tick,
+            refA=refA,
+            refG=refG,
+            safety=True,
+            k_team=self._k,
+            stage=self.stage_index,
+            arrived=self.arrived,
+            prediction=[None] * self.team.n,
+            events=["holding for the agreed resync"],
+        )
+
+    def agreed_reset(
+        self, base_x: list[np.ndarray], base: int, tick: int, k0: int, stage: int
+    ) -> None:
+        """The agreed resync: the tree reset at ``tick`` from the team's broadcast states of
+        tick ``base`` (team order, every robot's), identically on every agent that has them.
+
+        The team held the safety action latched at those states since ``base``
+        (:meth:`hold`), so the root is those states carried ``tick - base`` cycles forward
+        under it (no noise, no wind: shared data only). ``k0`` (the largest k the robots
+        reported at ``base``) and ``stage`` (the furthest stage any of them was in) are
+        agreed too: the samples expanded are ``k0 + 1 ...`` in that stage.
+        """
+        self._resync_at = None
+        self.resyncs += 1
+        self.events.append((tick, f"agreed resync from the states of tick {base}"))
+        self._safety_refs = None
+        self._k = int(k0)
+        x_b = [np.asarray(x, dtype=np.float64) for x in base_x]
+        if stage > self.stage_index and not self.arrived:
+            for i in range(self.stage_index, stage):
+                self.stage_reached.setdefault(i, tick)
+            old = set(self.stage.active.tolist())
+            self._enter_stage(int(stage), x_b, tick, fit_x=x_b)
+            for t in old - set(self.stage.active.tolist()):
+                self._hold[t] = Team.safety_reference(x_b[t])
+        st = self.stage
+        nA, nG = st.activeA.size, st.activeG.size
+        ra = np.array([Team.safety_reference(x_b[t]) for t in st.activeA]).reshape(-1, 4)
+        rg = np.array([Team.safety_reference(x_b[t]) for t in st.activeG]).reshape(-1, 3)
+        x = self._pack(x_b)
+        posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
+        floor = np.zeros(st.active.size + 3)
+        for _ in range(max(0, tick - base)):
+            xn = np.empty_like(x)
+            team_cycle(x, ra, rg, nA, nG, self.tm, np.zeros(3), False, posA, posG, floor, xn)
+            x = xn
+        after = list(x_b)
+        for t, xs in zip(st.active, self._split(x), strict=True):
+            after[t] = xs
+        self._reset_root(after, tick)
+        self._expand_reset()
         self.committed_fp = self.tree.fingerprint()
 
     def request_resync(self, tick: int) -> None:
@@ -657,7 +743,7 @@ class Agent:
         events.append("resync")
         self._safety_refs = None
         self._reset_root(team_x, tick)
-        self.expand(self.team.scenario.planner.initial_samples)
+        self._expand_reset()
 
     def _stage_switch(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> bool:
         """Step 2: when the root is in the stage's goal, enter the next stage (or arrive).
@@ -685,7 +771,7 @@ class Agent:
             p = pred[t]
             self._hold[t] = Team.safety_reference(p if p is not None else team_x[t])
         events.append(f"stage {self.stage.stage.name} begins")
-        self.expand(self.team.scenario.planner.initial_samples)
+        self._expand_reset()
         return True
 
     def _checked_path(self, x_meas: np.ndarray, team_x, pred) -> list[int]:

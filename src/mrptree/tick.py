@@ -21,6 +21,22 @@ planner) and does, every tick, what both the in-process
    cannot confirm completion), the stall check (:class:`ProgressWatch`) and the snapshots
    (:class:`Snapshotter`).
 
+The agreed resync (a reset every agent makes from the same data, however many messages were
+lost). A mismatch seen at tick ``B`` (or a message announcing a resync of base ``B``) starts a
+resync of *base* ``B``: from then on every message of the agent carries its own state, k and
+stage of tick ``B`` (:meth:`TickCore.outgoing`, the ``resync`` field of the message; a peer that
+hears of it joins and does the same), and the robot holds the safety action latched at its state
+of ``B`` (:meth:`~mrptree.agent.Agent.hold`: it knows its tree differs from a peer's, so it
+follows no plan). At tick ``B + resync_delay`` every agent resets the tree from the team's
+tick-``B`` states carried forward under that safety action
+(:meth:`~mrptree.agent.Agent.agreed_reset`), with the largest k and the furthest stage the robots
+reported: the same reset everywhere as long as each agent got each robot's ``resync`` field in
+one of the ``resync_delay`` ticks (at 20 % independent loss and 5 ticks, a pair misses all copies
+with probability 0.2^5). Competing resyncs resolve to the earliest base; mismatches of trees from
+before the last reset are counted but start nothing (they are the disagreement being resolved).
+An agent that missed a robot's field resets with what it has (counted in ``resync_incomplete``)
+and the next mismatch starts another resync.
+
 What is logged and how the reference reaches the body differ between the paths and stay
 with them; the summary of a run is built by :func:`mrptree.summary.build_summary` for both.
 """
@@ -38,6 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from mrptree.agent import Agent, CycleResult
 
 __all__ = [
+    "RESYNC_DELAY_TICKS",
     "ProgressWatch",
     "Snapshotter",
     "StateReport",
@@ -45,6 +62,11 @@ __all__ = [
     "TickOutcome",
     "tree_snapshot",
 ]
+
+RESYNC_DELAY_TICKS = 5
+"""Ticks from a resync's base to the reset (the copies of each robot's base state sent)."""
+_OWN_HISTORY = 64
+"""Ticks of the own broadcast states kept (a resync base is at most this old)."""
 
 Snapshot = dict[str, Any]
 """A tree snapshot in the :mod:`mrptree.runlog` layout: ``tick``, ``t_s``, ``label``,
@@ -279,8 +301,24 @@ class TickCore:
         *,
         resync: bool = True,
         snapshots: Snapshotter | None = None,
+        resync_delay: int = RESYNC_DELAY_TICKS,
+        budgets: Mapping[int, int] | None = None,
     ) -> None:
         self.agent = agent
+        self.resync_delay = max(1, int(resync_delay))
+        self._own: dict[int, tuple[np.ndarray, int, int]] = {}
+        """Own broadcast (state, k, stage) by tick."""
+        self.sync_base: int | None = None
+        """Base tick of the agreed resync in progress (None: none)."""
+        self._sync_data: dict[int, tuple[np.ndarray, int, int]] = {}
+        self._last_base = -1
+        self.epoch = 0
+        """Tick of the last agreed reset: trees of earlier ticks are not compared."""
+        self.resyncs_started = 0
+        self.resyncs_incomplete = 0
+        self.resync_waits: list[int] = []
+        """Ticks from the tick this agent joined each resync to its reset."""
+        self._joined_at = 0
         self.goal_c = np.asarray(goal_c, dtype=np.float64)
         self.goal_r = float(goal_r)
         self.resync = resync
@@ -292,6 +330,15 @@ class TickCore:
         peers = [] if own is None else [i for i in agent.ids if i != own]
         self.last_k: dict[int, int] = dict.fromkeys(peers, agent.k)
         self._k_tick: dict[int, int] = dict.fromkeys(self.last_k, -1)
+        sc = agent.team.scenario
+        self.budgets: dict[int, int] = {
+            i: int(r.samples_per_cycle or sc.planner.samples_per_cycle)
+            for i, r in enumerate(sc.robots)
+        }
+        """Nominal samples per cycle by robot id (what a missing peer's k is predicted with)."""
+        self.budgets.update({int(i): int(b) for i, b in (budgets or {}).items()})
+        self.predicted_k = 0
+        """Cycles on which a missing peer's k was predicted (see :meth:`_k_others`)."""
         self.fp_mismatches = 0
         self.late_fp_mismatches = 0
         self.late = 0
@@ -310,17 +357,86 @@ class TickCore:
         p = int(m.robot_id)
         if p not in self.last_k:  # removed or unknown: not a live peer
             return
-        if m.tick >= self._k_tick[p]:
+        if m.tick >= self._k_tick[p] and m.tick > self.epoch:
+            # a k from before the last agreed reset belongs to the old tree
             self._k_tick[p] = int(m.tick)
             self.last_k[p] = int(m.k)
+        rs = getattr(m, "resync", None)
+        if rs is not None and self.resync:
+            self._join(p, rs, tick)
         prev = self.agent.fp_history.get(int(m.tick) - 1)
         if prev is not None and int(m.fingerprint) != prev:
             self.fp_mismatches += 1
             self.mismatch_ticks.append(int(tick))
             if m.tick < tick:
                 self.late_fp_mismatches += 1
-            if self.resync:
-                self.agent.request_resync(tick)
+            if self.resync and self.sync_base is None and int(m.tick) - 1 >= self.epoch:
+                self._start(tick, tick)
+
+    # -- the agreed resync (module docstring) --------------------------------------------------
+    def _start(self, base: int, tick: int) -> None:
+        self.sync_base = int(base)
+        self._sync_data = {}
+        if self.own_id is not None and base in self._own:
+            self._sync_data[self.own_id] = self._own[base]
+        self.resyncs_started += 1
+        self._joined_at = int(tick)
+
+    def _join(self, p: int, rs: tuple[int, int, int, np.ndarray], tick: int) -> None:
+        base, k, stage, x = rs
+        if base <= self._last_base:
+            return  # a resync already made
+        if self.sync_base is None or base < self.sync_base:
+            if base + self.resync_delay < tick:
+                return  # its reset has passed: the trees will disagree and say so
+            self._start(base, tick)
+        if base == self.sync_base:
+            self._sync_data[p] = (np.asarray(x, dtype=np.float64), int(k), int(stage))
+
+    def outgoing(self, tick: int, own_state: np.ndarray) -> tuple[int, int, int, np.ndarray] | None:
+        """Record the own broadcast of ``tick``; the ``resync`` field of its message (None: no
+        resync in progress)."""
+        a = self.agent
+        self._own[int(tick)] = (np.array(own_state, dtype=np.float64), int(a.k), a.stage_index)
+        for old in [t for t in self._own if t < tick - _OWN_HISTORY]:
+            del self._own[old]
+        b = self.sync_base
+        if b is None:
+            return None
+        own = self._own.get(b)
+        if own is None:  # joined a base older than this agent's history: it cannot help
+            return None
+        self._sync_data.setdefault(self.own_id, own)  # type: ignore[arg-type]
+        return (b, own[1], own[2], own[0])
+
+    def _agreed_reset(self, tick: int, team_meas: list[np.ndarray | None]) -> None:
+        agent = self.agent
+        base = int(self.sync_base)  # type: ignore[arg-type]
+        data = self._sync_data
+        if self.own_id is not None and self.own_id not in data and base in self._own:
+            data[self.own_id] = self._own[base]
+        pred = agent.predictions()
+        base_x: list[np.ndarray] = []
+        missing = 0
+        for t, rid in enumerate(agent.ids):
+            if rid in data:
+                base_x.append(data[rid][0])
+                continue
+            missing += 1
+            fb = team_meas[t] if team_meas[t] is not None else pred[t]
+            base_x.append(np.asarray(fb if fb is not None else agent._x0[t]))
+        self.resyncs_incomplete += missing > 0
+        got = [data[r] for r in agent.ids if r in data]
+        k0 = max([d[1] for d in got], default=agent.k)
+        stage = max([d[2] for d in got], default=agent.stage_index)
+        agent.agreed_reset(base_x, base, tick, k0, stage)
+        self.resync_waits.append(int(tick) - self._joined_at)
+        self._last_base = base
+        self.epoch = int(tick)
+        self.sync_base = None
+        self._sync_data = {}
+        for p in self.last_k:
+            self.last_k[p] = agent.k
 
     def accept(self, tick: int, reports: Iterable[StateReport]) -> None:
         """The live peers' reports of ``tick`` (in a deterministic order)."""
@@ -369,7 +485,19 @@ class TickCore:
                 if p in self.last_k:
                     team_meas[ids.index(p)] = np.asarray(st)
         missing = [ids[j] for j, x in enumerate(team_meas) if x is None]
-        res = agent.cycle(tick, team_meas, list(self.last_k.values()))
+        if agent.robot is not None:
+            self._own.setdefault(int(tick), (np.asarray(own_meas), int(agent.k), agent.stage_index))
+        if self.sync_base is not None:
+            if tick < self.sync_base + self.resync_delay:
+                hold_x: list[np.ndarray | None] = [
+                    self._sync_data[r][0] if r in self._sync_data else None for r in ids
+                ]
+                res = agent.hold(tick, hold_x, team_meas)
+                if self.snapshots is not None:
+                    self.snapshots.after_cycle(tick, res.stage)
+                return TickOutcome(result=res, team_meas=team_meas, missing=missing, complete=False)
+            self._agreed_reset(tick, team_meas)
+        res = agent.cycle(tick, team_meas, self._k_others(tick))
         complete = bool(res.arrived) and all(
             x is not None
             and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
@@ -383,6 +511,30 @@ class TickCore:
         return TickOutcome(
             result=res, team_meas=team_meas, missing=missing, complete=complete, stalled=stalled
         )
+
+    def _k_others(self, tick: int) -> list[int]:
+        """The peers' k for ``k_team = min_j k^j`` (determinism rule 6).
+
+        A peer whose message of ``tick`` came: the k it sent. A missing one: the k it has if
+        it kept the team's pace, i.e. this agent's k plus the difference of the two robots'
+        nominal budgets (every agent makes the same resets and stage switches, so only the
+        budgets differ; after arrival nobody expands). Not its older, smaller k: agents that
+        got the message would cut the tree elsewhere than agents that did not, and the trees
+        would differ whenever a message is lost. A peer that did fall behind (a loaded
+        computer) while its message was lost makes the trees differ; the fingerprints show it
+        and the agreed resync repairs it.
+        """
+        agent = self.agent
+        own = self.own_id
+        out = []
+        for p, k in self.last_k.items():
+            if self._k_tick[p] >= tick or own is None or tick <= self.epoch:
+                out.append(k)
+                continue
+            self.predicted_k += 1
+            d = 0 if agent.arrived else self.budgets.get(p, 0) - self.budgets.get(own, 0)
+            out.append(max(0, agent.k + d))
+        return out
 
     def _to_go(self, arrived: bool, team_meas: list[np.ndarray | None]) -> float:
         """The progress value of :class:`ProgressWatch` after this tick's cycle."""

@@ -29,8 +29,9 @@ with the membership and resync fields of :mod:`mrptree.net.peers`, each optional
   heard at (its own and its peers' reports; -1: never). A peer absent from ``h`` was heard at
   ``tick - 1`` or later (an empty ``h``: every peer was); no ``h``: the sender does not say;
 * ``"r"`` (*removed*): same layout: the peers the sender has removed and the tick of removal;
-* ``"y"`` (*resync*): ``[base_tick, state_bin]``: the agreed resync the sender takes part in and
-  its own state broadcast at ``base_tick`` (float64 little-endian, the sender's state size).
+* ``"y"`` (*resync*): ``[base_tick, k, stage, state_bin]``: the agreed resync the sender takes
+  part in, and its own k, stage index and state (float64 little-endian, the sender's state
+  size) of tick ``base_tick``.
 
 A message without any of them is encoded as before (nine or ten elements).
 
@@ -189,8 +190,9 @@ class TeamMessage:
     (None: the sender does not report what it heard; empty: it heard every peer)."""
     removed: tuple[tuple[int, int], ...] = ()
     """``(robot, tick)``: peers the sender removed, and when."""
-    resync: tuple[int, np.ndarray] | None = None
-    """``(base_tick, own state at base_tick)`` of the agreed resync the sender takes part in."""
+    resync: tuple[int, int, int, np.ndarray] | None = None
+    """``(base_tick, k, stage, state)``: the agreed resync the sender takes part in, and its
+    own k, stage index and state of tick ``base_tick``."""
 
     def __post_init__(self) -> None:
         fp = self.fingerprint
@@ -237,21 +239,23 @@ class TeamMessage:
         object.__setattr__(self, "removed", _pairs(self.removed, "removed"))
         if self.resync is not None:
             try:
-                base, xs = self.resync
+                base, rk, rstage, xs = self.resync
                 xs = np.array(xs, dtype=np.float64)
             except (TypeError, ValueError):
-                raise MessageError("malformed", "resync must be (base_tick, state)") from None
-            if not _is_int(base) and not isinstance(base, np.integer):
-                raise MessageError("malformed", "resync base tick must be an int")
-            base = int(base)
+                raise MessageError("malformed", "resync must be (base_tick, k, stage, state)") from None
+            if not all(_is_int(v) or isinstance(v, np.integer) for v in (base, rk, rstage)):
+                raise MessageError("malformed", "resync base tick, k and stage must be ints")
+            base, rk, rstage = int(base), int(rk), int(rstage)
             if not 0 <= base <= max(int(self.tick), 0):
                 raise MessageError("range", f"resync base tick {base} outside [0, {self.tick}]")
+            if not (0 <= rk < 2**63 and 0 <= rstage < 2**16):
+                raise MessageError("range", "resync k or stage out of range")
             if xs.shape != state.shape:
                 raise MessageError("size", "resync state differs in size from the state")
             if not np.all(np.isfinite(xs)):
                 raise MessageError("nonfinite", "resync state contains NaN or inf")
             xs.flags.writeable = False
-            object.__setattr__(self, "resync", (base, xs))
+            object.__setattr__(self, "resync", (base, rk, rstage, xs))
 
     @property
     def has_ext(self) -> bool:
@@ -271,7 +275,7 @@ class TeamMessage:
             self.position_sigma_m,
             self.heard,
             self.removed,
-            None if self.resync is None else (self.resync[0], self.resync[1].tobytes()),
+            None if self.resync is None else (*self.resync[:3], self.resync[3].tobytes()),
         )
 
     def __eq__(self, other: object) -> bool:
@@ -315,7 +319,8 @@ def _ext_fields(msg: TeamMessage) -> dict[str, Any]:
     if msg.removed:
         ext["r"] = _pack_pairs(msg.removed)
     if msg.resync is not None:
-        ext["y"] = [int(msg.resync[0]), np.ascontiguousarray(msg.resync[1], "<f8").tobytes()]
+        b, rk, rs, xs = msg.resync
+        ext["y"] = [int(b), int(rk), int(rs), np.ascontiguousarray(xs, "<f8").tobytes()]
     return ext
 
 
@@ -332,13 +337,13 @@ def _parse_ext(ext: object) -> dict[str, Any]:
         y = ext["y"]
         if (
             not isinstance(y, list)
-            or len(y) != 2
-            or not _is_int(y[0])
-            or not isinstance(y[1], bytes)
-            or len(y[1]) % 8
+            or len(y) != 4
+            or not all(_is_int(v) for v in y[:3])
+            or not isinstance(y[3], bytes)
+            or len(y[3]) % 8
         ):
-            raise MessageError("malformed", "resync must be [base_tick, float64 bytes]")
-        out["resync"] = (y[0], np.frombuffer(y[1], dtype="<f8").astype(np.float64))
+            raise MessageError("malformed", "resync must be [base_tick, k, stage, float64 bytes]")
+        out["resync"] = (y[0], y[1], y[2], np.frombuffer(y[3], dtype="<f8").astype(np.float64))
     return out
 
 
@@ -475,7 +480,7 @@ def _decode(
         raise MessageError("range", f"|state| exceeds {max_abs_state}")
     ext = _parse_ext(fields[_N_FIELDS_EXT - 1]) if len(fields) == _N_FIELDS_EXT else {}
     if "resync" in ext:
-        xs = ext["resync"][1]
+        xs = ext["resync"][3]
         if xs.shape != state.shape:
             raise MessageError("size", f"robot {robot_id} sent a resync state of another size")
         if np.all(np.isfinite(xs)) and np.any(np.abs(xs) > max_abs_state):

@@ -50,15 +50,18 @@ however loaded the machine.
 (the latest "ready" time announced in the peers' heartbeats plus ``start_delay_s``). After
 publishing, messages of this tick are taken until ``realtime_grace_s`` after the tick's start, no
 longer; later ones are counted as late and dropped (robots on several machines need synchronized
-clocks, e.g. NTP or PTP). With ``realtime_budget="time"`` (default) the
-expansion budget is wall time: the agent expands in chunks of ``realtime_chunk`` samples until
-``realtime_expand_frac`` of the cycle has passed (at least one chunk, at most
-``realtime_max_samples``, default 4 x the scenario's budget, so that robots sharing one computer
-do not starve each other); every robot's tree is cut
-to the team's agreed k_team by :meth:`Agent.cycle` from the k of the messages (determinism rule 2),
-so robots that expanded different amounts still agree. ``realtime_budget="samples"`` keeps the
-scenario's fixed sample budget. A cycle that overruns is not skipped (the tree is rooted at the
-next tick); the overrun is counted.
+clocks, e.g. NTP or PTP). The loop never blocks on planning: with ``realtime_budget="time"``
+(default) the agent expands in chunks of ``realtime_chunk`` samples until its budget
+(``realtime_max_samples``, default the robot's nominal budget) is done or
+``realtime_expand_frac`` of the cycle has passed (at least one chunk), and a reset of the tree
+(an agreed resync, a stage switch, a removal) expands ``realtime_reset_samples`` (default the
+budget) instead of the scenario's ``initial_samples``: the tree grows back by the budget in the
+following cycles while the team follows what it has (or takes the safety action). Every robot's
+tree is cut to the team's k_team by :meth:`Agent.cycle` (determinism rule 2); a peer whose message
+is missing is taken to have kept the team's pace (:meth:`~mrptree.tick.TickCore._k_others`), which
+it has whenever it expanded its budget, so a lost message does not make the trees differ.
+``realtime_budget="samples"`` expands the fixed budget whatever the time. A cycle that overruns
+is not skipped (the tree is rooted at the next tick); the overrun is counted.
 
 Start-up
 --------
@@ -570,8 +573,11 @@ class AgentProcess:
         sc, team, t0 = self.sc, self.team0, self.own_t0
         agent = Agent(team, t0, alpha=self.opts.alpha)
         self._agent = agent
+        if self.opts.realtime:
+            rs = self.opts.realtime_reset_samples
+            agent.reset_samples = agent.budget if rs is None else rs
         if self.time_budget:
-            self.rt_max_samples = self.opts.realtime_max_samples or 4 * agent.budget
+            self.rt_max_samples = self.opts.realtime_max_samples or agent.budget
             agent.set_budget(0)  # expanded by wall time after each cycle
         self._sim = WorldSim(team, sc.noise.resolved(), sc.seed)
         self.substeps = int(self.sim.substeps)
@@ -669,9 +675,8 @@ class AgentProcess:
         true = self.sim.true_states()
         own = meas[self.own_t0]
         heard, removed = self.peers.membership(tick)
-        self.pub.state(
-            tick, self.agent.k, self.agent.committed_fp, own, {"heard": heard, "removed": removed}
-        )
+        ext = {"heard": heard, "removed": removed, "resync": self.core.outgoing(tick, own)}
+        self.pub.state(tick, self.agent.k, self.agent.committed_fp, own, ext)
         msgs = self._gather(tick, t_start)
         if self.peers.removed_by:
             # the team has removed this robot: it is no longer planned for, so it stops here
@@ -795,6 +800,10 @@ class AgentProcess:
             "fp_mismatches": core.fp_mismatches,
             "late_fp_mismatches": core.late_fp_mismatches,
             "resyncs": int(agent.resyncs),
+            "resyncs_incomplete": int(core.resyncs_incomplete),
+            "resync_waits": list(core.resync_waits),
+            "hold_cycles": int(agent.hold_cycles),
+            "predicted_k": int(core.predicted_k),
             "k_clamps": int(agent.k_clamps),
             "safety_count": int(agent.safety_count),
             "overruns": self.overruns,

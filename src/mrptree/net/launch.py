@@ -787,6 +787,9 @@ def _per_robot(lg: _Logs, sc: Scenario, killed: set[int]) -> dict[str, Any]:
             "adopted_removals": int((e or {}).get("adopted_removals", 0)),
             "removed_by": {k: int(v) for k, v in (e or {}).get("removed_by", {}).items()},
             "overruns": int(src.get("overruns", 0)),
+            "hold_cycles": int(src.get("hold_cycles", 0)),
+            "resyncs_incomplete": int(src.get("resyncs_incomplete", 0)),
+            "resync_waits": [int(w) for w in src.get("resync_waits", [])],
             "events": [ev["text"] for ev in lg.L[rid]["events"]],
         }
     return out

@@ -68,7 +68,13 @@ class AgentOptions:
     realtime_expand_frac: float = 0.6
     realtime_chunk: int = 5
     realtime_max_samples: int | None = None
-    """Realtime time budget: at most this many samples per cycle (default 4 x the budget)."""
+    """Realtime time budget: at most this many samples per cycle (default: the robot's
+    nominal budget, so that every robot's k stays predictable when a message is lost; more
+    makes the robots' k differ, and a lost message then makes the trees differ)."""
+    realtime_reset_samples: int | None = None
+    """Realtime: samples expanded at once when the tree is reset (a resync, a stage switch, a
+    removal) instead of the scenario's ``initial_samples`` (default: the robot's budget), so
+    that no cycle blocks; the tree then grows by the budget each cycle."""
     exit_with_parent: bool = False
     """Stop (``parent_gone``) when the parent process goes away (the launcher sets it)."""
     linger_s: float | None = None
@@ -105,6 +111,9 @@ class AgentOptions:
             raise ConfigurationError(
                 f"realtime_chunk must be an int >= 1, got {self.realtime_chunk!r}"
             )
+        r = self.realtime_reset_samples
+        if r is not None and (type(r) is not int or r < 0):
+            raise ConfigurationError(f"realtime_reset_samples must be an int >= 0, got {r!r}")
         m = self.realtime_max_samples
         if m is not None and (type(m) is not int or m < 1):
             raise ConfigurationError(f"realtime_max_samples must be an int >= 1, got {m!r}")

@@ -144,6 +144,7 @@ class MissionRunner:
                 last.goal.radius_m,
                 resync=resync,
                 snapshots=self.snapshotter if i == 0 else None,
+                budgets={team.order[t]: self._budget(t, budgets) for t in range(team.n)},
             )
             for i, a in enumerate(self.agents)
         ]
@@ -170,6 +171,7 @@ class MissionRunner:
     def _publish(self, tick: int, meas: list[np.ndarray]) -> None:
         now = tick * self.cycle_s
         for t, (agent, ep) in enumerate(zip(self.agents, self.endpoints, strict=True)):
+            resync = self.cores[t].outgoing(tick, meas[t])
             msg = TeamMessage(
                 team_id=self.team_id,
                 robot_id=self.team.order[t],
@@ -179,6 +181,7 @@ class MissionRunner:
                 fingerprint=agent.committed_fp,
                 send_time=now,
                 position_sigma_m=self._sigma_field[t],
+                resync=resync,
             )
             data = encode(msg, self.key)
             self.messages += 1
