@@ -25,6 +25,7 @@ from mrptree.net.options import AgentOptions
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
 from mrptree.team import Team
+from mrptree.tick import RESYNC_DELAY_TICKS
 
 KEY = b"k" * 32
 
@@ -249,14 +250,17 @@ def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:
 
     run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=1.5, peer_timeout_s=30.0)
     logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in range(3)}
-    # robots 0 and 2 see the wrong fingerprint at bad_tick and resync; then all see a mismatch
-    # in the next tick and resync from the same broadcast states
+    # robots 0 and 2 see the wrong fingerprint at bad_tick and start an agreed resync of that
+    # base; robot 1 joins from their messages; all reset at bad_tick + RESYNC_DELAY_TICKS from
+    # the same states and agree from then on
     for rid in (0, 2):
         assert logs[rid]["end"]["fp_mismatches"] >= 1
         assert logs[rid]["end"]["resyncs"] >= 1
     fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in range(3)]
     assert fps[0][-1] == fps[1][-1] == fps[2][-1]
-    assert fps[0][bad_tick + 2 :] == fps[1][bad_tick + 2 :] == fps[2][bad_tick + 2 :]
+    at = bad_tick + RESYNC_DELAY_TICKS
+    assert fps[0][at:] == fps[1][at:] == fps[2][at:]
+    assert all(logs[rid]["end"]["resyncs"] == 1 for rid in range(3))
 
 
 def test_late_message_is_fingerprint_checked_and_recovered(tmp_path: Path) -> None:

@@ -458,3 +458,37 @@ def test_agent_options_reach_the_agent_command_unchanged(monkeypatch, tmp_path: 
         ["agent", "sar_1uav_4ugv", "--robot", "0", "--out", str(tmp_path), "--realtime-chunk", "0"],
     )
     assert r.exit_code == 2 and "realtime_chunk" in r.output
+
+
+@pytest.mark.network
+@needs_zenoh
+@pytest.mark.timeout(300)
+def test_realtime_launch_with_20_percent_loss_across_a_stage_switch(tmp_path: Path, sar) -> None:
+    """Five processes at 10 Hz on the wall clock, 20 % of the publishes lost, the UAV started
+    6 m from the waiting cars so that the search stage ends and the rescue stage (a new tree,
+    all five robots) begins within the run. Fails on a contact or G violation on true states,
+    a live robot removed, robots that disagree on the stage switch, or a summary that says
+    more than the logs do."""
+    robots = list(sar.robots)
+    robots[0] = robots[0].model_copy(update={"start": (15.0, 34.0, 1.0)})
+    sc = sar.model_copy(update={"robots": robots, "name": "rt_loss_switch"})
+    s = launch(
+        sc,
+        out_dir=tmp_path,
+        loss=0.2,
+        options=launch_options(5, lockstep=False, max_duration_s=12.0),
+    )
+    assert s.launch is not None and s.launch.mode == "realtime"
+    assert set(s.launch.exit_codes.values()) == {0}
+    assert s.network.messages_dropped > 50
+    assert s.collisions.obstacle == 0 and s.collisions.inter_robot == 0
+    assert s.launch.dead == [] and s.launch.false_removals == 0
+    # the stage switch happened, and every robot saw it at the same tick
+    switch = {
+        int(read_agent_log(tmp_path / f"robot{r}")["end"]["stage_reached"]["0"]) for r in range(5)
+    }
+    assert len(switch) == 1 and s.stages[0].reached_at_s is not None
+    assert s.stages[0].reached_at_s < 8.0
+    # honest summary: not complete (the rescue takes ~40 s), and it says why
+    assert not s.mission_complete and s.stages[1].reached_at_s is None
+    assert s.failure_reason and "rescue" in s.failure_reason

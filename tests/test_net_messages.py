@@ -340,8 +340,14 @@ def test_membership_and_resync_fields_round_trip_and_are_validated() -> None:
 
     def m(**kw):
         return TeamMessage(
-            team_id="t", robot_id=3, tick=10, k=5, state=np.arange(4.0), fingerprint=7,
-            send_time=1.0, **kw,
+            team_id="t",
+            robot_id=3,
+            tick=10,
+            k=5,
+            state=np.arange(4.0),
+            fingerprint=7,
+            send_time=1.0,
+            **kw,
         )
 
     full = m(heard=((2, 7), (1, -1)), removed=((4, 9),), resync=(9, 40, 1, np.ones(4)))

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from mrptree.sim.run import MissionRunner
+from mrptree.tick import RESYNC_DELAY_TICKS
 
 BUDGETS = {0: 7, 1: 30, 2: 22, 3: 30, 4: 14}
 
@@ -93,6 +94,15 @@ def test_late_messages_are_fingerprint_checked(sar1):
     assert detected == first + 2
 
 
+def _knock(runner: MissionRunner) -> None:
+    """A one-off divergence: robot 3's agent loses the subtree of its best path's first node."""
+    a = runner.agents[3]
+    path = a.best_path()
+    a.tree.remove_subtree(path[1])
+    a.committed_fp = a.tree.fingerprint()
+    a.fp_history[a.tick] = a.committed_fp
+
+
 @pytest.mark.timeout(900)
 def test_under_loss_with_unequal_budgets_divergence_is_detected_within_one_cycle(sar1):
     delivered: dict[int, set[tuple[int, int]]] = defaultdict(set)
@@ -108,6 +118,7 @@ def test_under_loss_with_unequal_budgets_divergence_is_detected_within_one_cycle
         loss=0.2,
         max_duration_s=20.0,
         tamper=record,
+        events={40: _knock, 120: _knock},
     )
     res = r.run()
     T = res.summary.cycles
@@ -122,9 +133,50 @@ def test_under_loss_with_unequal_budgets_divergence_is_detected_within_one_cycle
             continue
         disagreements += 1
         for recv, send in delivered[t + 1]:
-            if fps[recv] != fps[send]:
+            if fps[recv] != fps[send] and t >= r.cores[recv].epoch:
                 # a peer holding another tree was heard: the receiver must have noticed
                 assert recv in detected_at[t + 1], (t, recv, send)
-    # loss at 20 % with unequal budgets does make trees differ: the check is not vacuous
+    # the knocks did make the trees differ: the check is not vacuous
     assert disagreements > 0
     assert res.summary.network.resyncs > 0
+
+
+@pytest.mark.timeout(900)
+def test_lost_messages_alone_do_not_make_the_trees_differ(sar1):
+    """20 % loss, unequal budgets: a missing peer's k is predicted at the team's pace, so the
+    trees agree on every tick (before, each lost message cut one agent's tree elsewhere)."""
+    r = MissionRunner(sar1, planners="per-robot", budgets=BUDGETS, loss=0.2, max_duration_s=20.0)
+    res = r.run()
+    assert res.summary.network.messages_dropped > 100
+    assert sum(c.predicted_k for c in r.cores) > 100
+    assert res.summary.network.fingerprint_disagreement_ticks == 0
+    assert all(a.resyncs == 0 for a in r.agents)
+
+
+@pytest.mark.timeout(900)
+def test_agreed_resync_converges_under_loss_and_holds_meanwhile(sar1):
+    """One agent's tree is knocked off at tick 40 under 20 % loss: every agent resets at the
+    same tick from the same states (identical trees after), within the resync delay plus the
+    detection, and holds the safety action until then; no contact, no G violation."""
+    r = MissionRunner(
+        sar1,
+        planners="per-robot",
+        budgets=BUDGETS,
+        loss=0.2,
+        max_duration_s=12.0,
+        events={40: _knock},
+    )
+    res = r.run()
+    fps = res.log["fingerprint"]
+    bad = [t for t in range(len(fps)) if len(set(fps[t].tolist())) > 1]
+    assert bad and bad[0] == 40
+    # back in agreement within detection (1-2 ticks) + the resync delay, and for good
+    assert bad[-1] <= 40 + 2 + RESYNC_DELAY_TICKS
+    assert bad == list(range(bad[0], bad[-1] + 1))
+    resets = {tuple(t for t, e in a.events if e.startswith("agreed resync")) for a in r.agents}
+    assert len(resets) == 1 and len(next(iter(resets))) == 1
+    assert all(a.resyncs == 1 and 1 <= a.hold_cycles <= RESYNC_DELAY_TICKS for a in r.agents)
+    assert all(c.resyncs_incomplete == 0 for c in r.cores)
+    # while holding, every robot's reference is its safety action
+    assert res.log["safety"][bad[0] + 2 : bad[-1]].all()
+    assert res.summary.collisions.obstacle == 0 and res.summary.collisions.inter_robot == 0

@@ -242,7 +242,9 @@ class TeamMessage:
                 base, rk, rstage, xs = self.resync
                 xs = np.array(xs, dtype=np.float64)
             except (TypeError, ValueError):
-                raise MessageError("malformed", "resync must be (base_tick, k, stage, state)") from None
+                raise MessageError(
+                    "malformed", "resync must be (base_tick, k, stage, state)"
+                ) from None
             if not all(_is_int(v) or isinstance(v, np.integer) for v in (base, rk, rstage)):
                 raise MessageError("malformed", "resync base tick, k and stage must be ints")
             base, rk, rstage = int(base), int(rk), int(rstage)

@@ -21,6 +21,7 @@ class StudyName(str, Enum):
     correction = "correction"
     noise = "noise"
     robustness = "robustness"
+    faults = "faults"
     all = "all"
 
 
@@ -95,10 +96,25 @@ def _family_names(text: str | None) -> list[str] | None:
     return names
 
 
+def _modes(text: str | None) -> list[str] | None:
+    if not text:
+        return None
+    names = [x for x in text.replace(" ", "").split(",") if x]
+    bad = [n for n in names if n not in ("lockstep", "realtime")]
+    if not names or bad:
+        raise typer.BadParameter(
+            f"unknown mode {', '.join(bad) or repr(text)}; allowed: lockstep, realtime",
+            param_hint="--modes",
+        )
+    return names
+
+
 def experiment(
     name: Annotated[
         StudyName,
-        typer.Argument(help="study: figure4, figure5, timing, correction, noise, robustness, all"),
+        typer.Argument(
+            help="study: figure4, figure5, timing, correction, noise, robustness, faults, all"
+        ),
     ],
     out: Annotated[Path, typer.Option("--out", help="output directory (data, figures, report.md)")],
     trials: Annotated[
@@ -177,7 +193,8 @@ def experiment(
         typer.Option(
             "--quick",
             help="noise: one level, one seed, 3 s missions; robustness: scenario 0 of each "
-            "family, seed 1, missions capped at 90 s (CI)",
+            "family, seed 1, missions capped at 90 s; faults: one realtime run at 20 % loss "
+            "across the stage switch, 12 s (CI)",
         ),
     ] = False,
     families: Annotated[
@@ -191,8 +208,21 @@ def experiment(
     seeds: Annotated[
         str | None,
         typer.Option(
-            help="robustness: seeds each scenario runs with, comma-separated (default 1,2,3)"
+            help="robustness, faults: seeds each run is made with, comma-separated (default "
+            "robustness 1,2,3; faults 1)"
         ),
+    ] = None,
+    losses: Annotated[
+        str | None,
+        typer.Option(help="faults: loss probabilities, comma-separated (default 0,0.1,0.2,0.4)"),
+    ] = None,
+    delays: Annotated[
+        str | None,
+        typer.Option(help="faults: publish delays in ms, comma-separated (default 0,100,200)"),
+    ] = None,
+    modes: Annotated[
+        str | None,
+        typer.Option(help="faults: lockstep, realtime or both, comma-separated (default both)"),
     ] = None,
     run_infeasible: Annotated[
         bool,
@@ -235,6 +265,9 @@ def experiment(
         per_family=per_family,
         seeds=_seeds(seeds),
         run_infeasible=run_infeasible,
+        losses=_floats(losses, "--losses", False),
+        delays=_floats(delays, "--delays", False),
+        modes=_modes(modes),
     )
     try:
         with make_executor(executor.value, jobs, scheduler) as ex:

@@ -97,6 +97,12 @@ class StudyOptions:
     """robustness: the seeds every scenario runs with (None: 1, 2, 3)."""
     run_infeasible: bool = True
     """robustness: also run each infeasible scenario once, with a short cap."""
+    losses: list[float] | None = None
+    """faults: loss probabilities (None: 0, 0.1, 0.2, 0.4)."""
+    delays: list[float] | None = None
+    """faults: publish delays, ms (None: 0, 100, 200)."""
+    modes: list[str] | None = None
+    """faults: lockstep and/or realtime (None: both)."""
 
 
 @dataclass
@@ -1225,11 +1231,15 @@ def run_study(name: str, opts: StudyOptions, out: Path, executor: Executor) -> S
         from mrptree.experiments.robustness import run_robustness
 
         return run_robustness(opts, out, executor)
+    if name == "faults":
+        from mrptree.experiments.faults import run_faults
+
+        return run_faults(opts, out, executor)
     if name == "all":
         return run_all(opts, out, executor)
     raise ExperimentError(
         f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, noise, "
-        "robustness, all"
+        "robustness, faults, all"
     )
 
 

@@ -356,3 +356,73 @@ def robustness_trial(params: dict[str, Any]) -> dict[str, Any]:
             "true_ugv": np.asarray(log["true_ugv"])[keep][..., :3].astype(np.float32),
         }
     return out
+
+
+def faults_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One launched run of :mod:`mrptree.experiments.faults` (real processes over Zenoh).
+
+    params: scenario (bundled name or path), mode (``lockstep`` / ``realtime``), loss,
+    delay_ms, hog (a busy-looping process beside the robots), seed, quick (the UAV starts 6 m
+    from the cars so that a short run crosses the stage switch), max_duration_s (None: the
+    scenario's), out_dir (the run directory).
+    """
+    import subprocess
+    import sys
+
+    from mrptree.net.launch import launch, launch_options
+    from mrptree.scenario import load_scenario
+
+    sc = load_scenario(str(params["scenario"]))
+    if params.get("quick"):
+        robots = list(sc.robots)
+        robots[0] = robots[0].model_copy(update={"start": (15.0, 34.0, 1.0)})
+        sc = sc.model_copy(update={"robots": robots})
+    mode = str(params["mode"])
+    if mode not in ("lockstep", "realtime"):
+        raise ExperimentError(f"mode {mode!r}; allowed: lockstep, realtime")
+    loss, delay = float(params["loss"]), float(params["delay_ms"])
+    opts = launch_options(
+        len(sc.robots),
+        delay_ms=delay,
+        lockstep=mode == "lockstep",
+        seed=int(params["seed"]),
+        max_duration_s=params.get("max_duration_s"),
+    )
+    hog = None
+    if params.get("hog"):
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        s = launch(sc, out_dir=params["out_dir"], options=opts, loss=loss, delay_ms=delay)
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
+    assert s.launch is not None
+    pr = s.launch.per_robot.values()
+    return {
+        "scenario": sc.name,
+        "mode": mode,
+        "loss": loss,
+        "delay_ms": delay,
+        "hog": bool(params.get("hog")),
+        "seed": int(params["seed"]),
+        "mission_complete": s.mission_complete,
+        "completion_time_s": s.completion_time_s,
+        "failure_reason": s.failure_reason,
+        "stages": [st.reached_at_s for st in s.stages],
+        "collisions": {"obstacle": s.collisions.obstacle, "inter_robot": s.collisions.inter_robot},
+        "min_separation_m": s.min_separation_m,
+        "fingerprint_mismatches": s.network.fingerprint_mismatches,
+        "disagreement_ticks": s.network.fingerprint_disagreement_ticks,
+        "resyncs": max((p["resyncs"] for p in pr), default=0),
+        "resync_waits": sorted({w for p in pr for w in p["resync_waits"]}),
+        "resyncs_incomplete": sum(p["resyncs_incomplete"] for p in pr),
+        "hold_cycles": sum(p["hold_cycles"] for p in pr),
+        "removals": len(s.launch.dead),
+        "false_removals": s.launch.false_removals,
+        "overruns": s.launch.overruns,
+        "messages_dropped": s.network.messages_dropped,
+        "messages_late": s.network.messages_late,
+        "safety_actions": s.safety_actions,
+        "wall_s": s.wall_time_s,
+    }

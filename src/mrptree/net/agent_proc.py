@@ -681,7 +681,9 @@ class AgentProcess:
         if self.peers.removed_by:
             # the team has removed this robot: it is no longer planned for, so it stops here
             # (holds its last reference: the process ends, no bye) and says by whom
-            by = ", ".join(f"robot {r} at tick {t}" for r, t in sorted(self.peers.removed_by.items()))
+            by = ", ".join(
+                f"robot {r} at tick {t}" for r, t in sorted(self.peers.removed_by.items())
+            )
             self._event(tick, f"removed from the team by {by}")
             raise _Stop("removed_by_team")
         self.recovered += sum(m.kind == "heartbeat" for m in msgs.values())

@@ -929,9 +929,8 @@ def merge_logs(
         le = lg.ends[completer]
     end_reason, failure = _ending(lg, le, complete_tick)
     if complete_tick is None and any(r["complete"] for rid in lg.L for r in lg.L[rid]["ticks"]):
-        failure = (
-            "completed only by a robot whose team had lost a live robot or missed a stage"
-            + (f" ({failure})" if failure else "")
+        failure = "completed only by a robot whose team had lost a live robot or missed a stage" + (
+            f" ({failure})" if failure else ""
         )
     section = LaunchSection(
         lead_robot=lead_id,

@@ -174,10 +174,14 @@ class PeerTable:
             if t > self.known.get(p, -1):
                 self.known[p] = t
 
-    def membership(self, tick: int) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+    def membership(
+        self, tick: int
+    ) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
         """``(heard, removed)`` for this agent's message of ``tick`` (see the module docstring)."""
         heard = tuple(
-            (p, self.known.get(p, -1)) for p in sorted(self.live) if self.known.get(p, -1) < tick - 1
+            (p, self.known.get(p, -1))
+            for p in sorted(self.live)
+            if self.known.get(p, -1) < tick - 1
         )
         return heard, tuple(sorted(self.removed.items()))
 
