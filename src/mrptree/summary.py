@@ -100,6 +100,11 @@ class NetworkSummary:
     """All agents ended with the same tree."""
     publishes_dropped: int | None = None
     """Every lost publish, heartbeats and byes included (launch only)."""
+    hold_cycles: int = 0
+    """Cycles, over all agents, spent holding the safety action while the team agreed on a
+    resync (their trees differed)."""
+    resyncs_incomplete: int = 0
+    """Agreed resets an agent made without every robot's base state (over all agents)."""
 
 
 @dataclass(frozen=True)

@@ -839,6 +839,8 @@ def _network(
         fingerprint_disagreement_ticks=disagree,
         agents_agree=len(final_fps) == 1,
         publishes_dropped=sum(p["publishes_dropped"] for p in prs),
+        hold_cycles=sum(p["hold_cycles"] for p in prs),
+        resyncs_incomplete=sum(p["resyncs_incomplete"] for p in prs),
     )
 
 

@@ -318,6 +318,8 @@ class MissionRunner:
             k_clamps=max(a.k_clamps for a in self.agents),
             fingerprint_disagreement_ticks=self.disagreement_ticks,
             agents_agree=len({a.committed_fp for a in self.agents}) == 1,
+            hold_cycles=sum(a.hold_cycles for a in self.agents),
+            resyncs_incomplete=sum(c.resyncs_incomplete for c in self.cores),
         )
 
     def _summary(
