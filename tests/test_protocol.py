@@ -180,3 +180,16 @@ def test_agreed_resync_converges_under_loss_and_holds_meanwhile(sar1):
     # while holding, every robot's reference is its safety action
     assert res.log["safety"][bad[0] + 2 : bad[-1]].all()
     assert res.summary.collisions.obstacle == 0 and res.summary.collisions.inter_robot == 0
+
+
+@pytest.mark.timeout(900)
+def test_every_message_late_the_mission_still_completes(sar1):
+    """Every message 0.25 s late (after its tick, as in a realtime run with 200 ms of delay):
+    no report is ever on time, so completion is confirmed from the robots' latest reports
+    (at most COMPLETION_STALE_TICKS old); the run completes without contact."""
+    r = MissionRunner(sar1, planners="per-robot", delay_s=0.25, max_duration_s=150.0)
+    res = r.run()
+    s = res.summary
+    assert s.network.messages_late > 1000
+    assert s.mission_complete, s.failure_reason
+    assert s.collisions.obstacle == 0 and s.collisions.inter_robot == 0

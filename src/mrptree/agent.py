@@ -423,6 +423,25 @@ class Agent:
         self._expand_reset()
         self.committed_fp = self.tree.fingerprint()
 
+    def warm_up(self) -> None:
+        """Run, on a throwaway copy, every compiled kernel a cycle may call (the cycle, the
+        lazy check, the safety action and its reset, an agreed resync into the last stage),
+        so that a realtime loop never stops to compile one: a first call compiles (seconds
+        with an empty numba cache) or loads it from the cache, which blocked a 10 Hz loop for
+        4-5 s at the first agreed reset and made the team remove robots that were alive."""
+        import copy
+
+        a = copy.deepcopy(self)
+        a.events = []
+        x = [np.array(v, dtype=np.float64) for v in a._x0]
+        tick = int(a.tree.tick[a.tree.root])
+        a.cycle(tick, list(x), [a.k])
+        st = a.stage
+        if st.active.size:
+            a._safety_action(a._pack(x), x, a.predictions(), tick + 1, [])
+        a.agreed_reset(x, tick, tick + 3, a.k, len(a.stages) - 1)
+        a.cycle(tick + 3, list(x), [a.k])
+
     def _expand_reset(self) -> None:
         """The expansion after a reset: ``initial_samples``, capped by :attr:`reset_samples`."""
         n = self.team.scenario.planner.initial_samples

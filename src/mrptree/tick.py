@@ -18,8 +18,9 @@ planner) and does, every tick, what both the in-process
    tick keeps its older, smaller k instead of dropping out of the minimum, which would lift
    k_team above the team's true minimum), then the completion check (the plan has arrived and
    every robot's state of this tick, as received, is in the last goal region; a missing report
-   cannot confirm completion), the stall check (:class:`ProgressWatch`) and the snapshots
-   (:class:`Snapshotter`).
+   confirms completion only if it is recent: the robot's latest report, late or not, of at
+   most :data:`COMPLETION_STALE_TICKS` ticks ago), the stall check (:class:`ProgressWatch`)
+   and the snapshots (:class:`Snapshotter`).
 
 The agreed resync (a reset every agent makes from the same data, however many messages were
 lost). A mismatch seen at tick ``B`` (or a message announcing a resync of base ``B``) starts a
@@ -54,6 +55,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from mrptree.agent import Agent, CycleResult
 
 __all__ = [
+    "COMPLETION_STALE_TICKS",
     "RESYNC_DELAY_TICKS",
     "ProgressWatch",
     "Snapshotter",
@@ -65,6 +67,10 @@ __all__ = [
 
 RESYNC_DELAY_TICKS = 5
 """Ticks from a resync's base to the reset (the copies of each robot's base state sent)."""
+COMPLETION_STALE_TICKS = 5
+"""A robot whose report of this tick is missing confirms completion with its latest report
+(late ones too) when that is at most this many ticks old: with messages later than the
+realtime grace, no report is ever on time."""
 _OWN_HISTORY = 64
 """Ticks of the own broadcast states kept (a resync base is at most this old)."""
 
@@ -319,6 +325,8 @@ class TickCore:
         self.resync_waits: list[int] = []
         """Ticks from the tick this agent joined each resync to its reset."""
         self._joined_at = 0
+        self._latest: dict[int, tuple[int, np.ndarray]] = {}
+        """Each peer's latest report (late ones too): (tick, state)."""
         self.goal_c = np.asarray(goal_c, dtype=np.float64)
         self.goal_r = float(goal_r)
         self.resync = resync
@@ -361,6 +369,9 @@ class TickCore:
             # a k from before the last agreed reset belongs to the old tree
             self._k_tick[p] = int(m.tick)
             self.last_k[p] = int(m.k)
+        prev_latest = self._latest.get(p)
+        if prev_latest is None or m.tick > prev_latest[0]:
+            self._latest[p] = (int(m.tick), np.asarray(m.state))
         rs = getattr(m, "resync", None)
         if rs is not None and self.resync:
             self._join(p, rs, tick)
@@ -498,13 +509,14 @@ class TickCore:
                 return TickOutcome(result=res, team_meas=team_meas, missing=missing, complete=False)
             self._agreed_reset(tick, team_meas)
         res = agent.cycle(tick, team_meas, self._k_others(tick))
+        seen = self._recent(tick, team_meas)
         complete = bool(res.arrived) and all(
             x is not None
             and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
-            for x in self._last_stage(team_meas)
+            for x in self._last_stage(seen)
         )
         stalled = not complete and self.progress.observe(
-            tick, res.stage, res.arrived, self._to_go(res.arrived, team_meas)
+            tick, res.stage, res.arrived, self._to_go(res.arrived, seen)
         )
         if self.snapshots is not None:
             self.snapshots.after_cycle(tick, res.stage)
@@ -534,6 +546,17 @@ class TickCore:
             self.predicted_k += 1
             d = 0 if agent.arrived else self.budgets.get(p, 0) - self.budgets.get(own, 0)
             out.append(max(0, agent.k + d))
+        return out
+
+    def _recent(self, tick: int, team_meas: list[np.ndarray | None]) -> list[np.ndarray | None]:
+        """This tick's reports, a missing one replaced by the robot's latest report when it
+        is at most :data:`COMPLETION_STALE_TICKS` old (for the completion and stall checks)."""
+        out = list(team_meas)
+        for j, rid in enumerate(self.agent.ids):
+            if out[j] is None and rid in self._latest:
+                t, x = self._latest[rid]
+                if tick - t <= COMPLETION_STALE_TICKS:
+                    out[j] = x
         return out
 
     def _to_go(self, arrived: bool, team_meas: list[np.ndarray | None]) -> float:

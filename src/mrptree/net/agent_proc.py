@@ -579,6 +579,8 @@ class AgentProcess:
         if self.time_budget:
             self.rt_max_samples = self.opts.realtime_max_samples or agent.budget
             agent.set_budget(0)  # expanded by wall time after each cycle
+        if self.opts.realtime:
+            agent.warm_up()  # compile every kernel now, not in the 10 Hz loop
         self._sim = WorldSim(team, sc.noise.resolved(), sc.seed)
         self.substeps = int(self.sim.substeps)
         self.sim.substeps = 1  # stepped one control step at a time to log every own true state

@@ -67,6 +67,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from mrptree.errors import ConfigurationError, DataError, MrptreeError
+from mrptree.net.agent_proc import EXIT_REMOVED
 from mrptree.net.agentlog import read_agent_log, read_snapshots, unf64
 from mrptree.net.options import AgentOptions
 
@@ -386,7 +387,9 @@ class _Launch:
             if rc is None:
                 continue
             self.exit_codes[rid] = rc
-            if rid in self.killed or rc == 0:
+            if rid in self.killed or rc in (0, EXIT_REMOVED):
+                # a robot the team removed ended as designed: the summary counts it
+                # (``false_removals``), the others go on
                 continue
             alog = self.out / f"robot{rid}" / "agent.log"
             self.failure = (
