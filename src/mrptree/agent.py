@@ -12,8 +12,8 @@ One cycle (:meth:`Agent.cycle`), each step a method:
    below the k of the tree's root (a clamp, counted in ``k_clamps``); the tree is cut to
    nodes with ``k <= k_team`` (determinism rule 2); the team state is the broadcast
    measured states, with the prediction x ~ x_hat for robots whose message is missing
-   (:meth:`Agent._team_states`); a requested resync resets the tree from them
-   (:meth:`Agent._resync`);
+   (:meth:`Agent._team_states`); an agreed resync (:meth:`Agent.agreed_reset`, run by
+   :class:`mrptree.tick.TickCore`) resets the tree from the team's states of its base tick;
 2. stage update from the tree root (shared data only, :meth:`Agent._stage_switch`);
 3. best path P (:meth:`Agent.best_path`: cost-to-go heuristic plus a path-time weight;
    ties: earliest tick, then key);
@@ -194,7 +194,6 @@ class Agent:
         self.committed_fp = 0
         self.fp_history: dict[int, int] = {}
         self._safety_refs: tuple[np.ndarray, np.ndarray] | None = None
-        self._resync_at: int | None = None
         self._corr_cache: tuple | None = None
         self.resyncs = 0
         self.reset_samples: int | None = None
@@ -448,7 +447,7 @@ class Agent:
         self.expand(n if self.reset_samples is None else min(n, self.reset_samples))
 
     def hold(self, tick: int, hold_x: list[np.ndarray | None], team_meas) -> CycleResult:
-        """A cycle of the agreed resync's wait (:class:`mrptree.tick.Resync`): every robot
+        """A cycle of the agreed resync's wait (:class:`mrptree.tick.TickCore`): every robot
         takes the safety action latched at its state ``hold_x`` of the resync's base tick
         (the own one is always known; None: the robot's latest state), the tree is left as
         it is (it is replaced at the reset) and nothing is expanded."""
@@ -491,7 +490,6 @@ class Agent:
         reported at ``base``) and ``stage`` (the furthest stage any of them was in) are
         agreed too: the samples expanded are ``k0 + 1 ...`` in that stage.
         """
-        self._resync_at = None
         self.resyncs += 1
         self.events.append((tick, f"agreed resync from the states of tick {base}"))
         self._safety_refs = None
@@ -521,16 +519,6 @@ class Agent:
         self._reset_root(after, tick)
         self._expand_reset()
         self.committed_fp = self.tree.fingerprint()
-
-    def request_resync(self, tick: int) -> None:
-        """Reset the tree from the broadcast states of ``tick`` (when that cycle runs).
-
-        Called by every robot that detects a fingerprint mismatch; since all of them see
-        the mismatch in the same tick and reset from the same broadcast states, their
-        trees agree again afterwards.
-        """
-        if self._resync_at is None or tick < self._resync_at:
-            self._resync_at = int(tick)
 
     def set_extra_obstacles(self, boxes: np.ndarray) -> None:
         """Obstacles that appear (or vanish) during the mission, (m, 6) boxes.
@@ -671,10 +659,6 @@ class Agent:
         k_team, clamped = self._communicate(tick, k_others, events)
         pred = self.predictions()
         team_x = self._team_states(team_meas, pred)
-        if self._resync_at == tick:
-            self._resync(team_x, tick, events)
-            k_team = self._k
-            pred = self.predictions()
         if self._stage_switch(team_x, tick, events):
             k_team = self._k
             pred = self.predictions()
@@ -753,16 +737,6 @@ class Agent:
                 m = p if p is not None else self._x0[t]
             team_x.append(np.asarray(m, dtype=np.float64))
         return team_x
-
-    def _resync(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> None:
-        """Determinism rule 4: a team reset from this tick's broadcast states, done by
-        every robot that saw the mismatch, identically."""
-        self._resync_at = None
-        self.resyncs += 1
-        events.append("resync")
-        self._safety_refs = None
-        self._reset_root(team_x, tick)
-        self._expand_reset()
 
     def _stage_switch(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> bool:
         """Step 2: when the root is in the stage's goal, enter the next stage (or arrive).

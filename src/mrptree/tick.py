@@ -320,7 +320,6 @@ class TickCore:
         self._last_base = -1
         self.epoch = 0
         """Tick of the last agreed reset: trees of earlier ticks are not compared."""
-        self.resyncs_started = 0
         self.resyncs_incomplete = 0
         self.resync_waits: list[int] = []
         """Ticks from the tick this agent joined each resync to its reset."""
@@ -390,7 +389,6 @@ class TickCore:
         self._sync_data = {}
         if self.own_id is not None and base in self._own:
             self._sync_data[self.own_id] = self._own[base]
-        self.resyncs_started += 1
         self._joined_at = int(tick)
 
     def _join(self, p: int, rs: tuple[int, int, int, np.ndarray], tick: int) -> None:
