@@ -97,9 +97,31 @@ def test_wind_pushes_only_uavs():
     sc = load_scenario("sar_1uav_4ugv")
     team = Team(sc)
     sim = WorldSim(team, noise, 0)
+    sim._obs[:, 0] = 0.0  # the disturbance observer off: the bare law of Eq. 11
     refA, refG = _hold_refs(team)
     xg0 = sim.xG.copy()
     for _ in range(100):
         sim.run_cycle(refA, refG)
-    assert sim.xA[0, 0] - refA[0, 0] > 0.1  # blown downwind (along +X)
+    assert sim.xA[0, 0] - refA[0, 0] > 0.3  # blown downwind (along +X), 0.33 m
     np.testing.assert_array_equal(sim.xG, xg0)
+
+
+@pytest.mark.timeout(60)
+def test_a_hovering_uav_holds_its_position_in_wind():
+    """With the onboard disturbance observer a UAV hovering in a 5 m/s wind converges on
+    its reference (the bare law settles 0.33 m downwind), and the observer's estimate is
+    the wind's drag acceleration, c_d w^2 / m."""
+    noise = dict(NOISE_PROFILES["none"], wind_m_s=(5.0, 0.0, 0.0))
+    team = Team(load_scenario("sar_1uav_4ugv"))
+    sim = WorldSim(team, noise, 0)
+    refA, refG = _hold_refs(team)
+    err = []
+    for _ in range(100):
+        sim.run_cycle(refA, refG)
+        err.append(float(np.linalg.norm(sim.xA[0, :3] - refA[0, :3])))
+    assert max(err) < 0.3  # never pushed as far as the bare law's steady offset
+    assert max(err[-20:]) < 0.01  # after 8 s: on its reference
+    P = team.params[0]
+    drag = P.array[7] * 5.0**2 / P.array[0]
+    assert sim.dA[0, 0] == pytest.approx(drag, rel=0.02)
+    assert abs(sim.dA[0, 1]) < 1e-3 and abs(sim.dA[0, 2]) < 1e-2

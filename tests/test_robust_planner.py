@@ -14,8 +14,10 @@ import tomllib
 from mrptree.agent import EPS_SAMPLE_M, Agent
 from mrptree.mission import SLOT_MATCH_M, fit_slots, plan_stages
 from mrptree.planning.kernels import (
-    HARD_PAIR_FRACTION,
+    CHECK_CARRY_TOLERANCE_M,
+    HARD_PAIR_CLEARANCE_M,
     RATCHET_TOLERANCE_M,
+    check_path,
     expand_segment,
     hard_floors,
     reset_floors,
@@ -259,12 +261,13 @@ def test_reset_floors_never_below_the_floors_they_carry():
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("noise_m", [0.0, 0.05, 0.1])
 def test_repeated_noisy_resets_do_not_walk_a_pair_floor_down(noise_m):
-    """A pair started inside its margin (1.5 m, rho + pair margin 1.8 m), reset 300
+    """A pair started inside its margin (1.65 m, rho + pair margin 1.8 m), reset 300
     times; before each reset the pair is put where the floors let a plan take it (its
     floor, the worst case) and measured with noise. The separation plans may reach never
-    falls more than the ratchet tolerance plus the noise below where it started (with the
-    floors of a fresh start at every reset it walks down to the hard floor, 0.96 m)."""
-    a = _floors_case(1.5)
+    falls more than the ratchet tolerance plus the noise below where it started, nor below
+    the hard floor rho + 0.3 m (with the floors of a fresh start at every reset it walks
+    down to the hard floor)."""
+    a = _floors_case(1.65)
     rng = np.random.default_rng(11)
     st = a.stage
     need = a.team.scenario.constraints.ugv_rho_m + a.team.scenario.constraints.pair_margin_m
@@ -280,9 +283,10 @@ def test_repeated_noisy_resets_do_not_walk_a_pair_floor_down(noise_m):
         meas[0][:2] = mid - np.array([sep / 2, 0.0]) + rng.normal(0.0, noise_m, 2)
         meas[1][:2] = mid + np.array([sep / 2, 0.0]) + rng.normal(0.0, noise_m, 2)
         a._reset_root(meas, tick, prev_floors=a.tree.F[a.tree.root].copy())
-    assert lowest >= HARD_PAIR_FRACTION * a.team.scenario.constraints.ugv_rho_m - 1e-9
+    # never below the hard floor, which sits above the G boundary rho
+    assert lowest >= a.team.scenario.constraints.ugv_rho_m + HARD_PAIR_CLEARANCE_M - 1e-9
     if noise_m == 0.0:
-        assert lowest >= 1.5 - RATCHET_TOLERANCE_M - 1e-9
+        assert lowest >= 1.65 - RATCHET_TOLERANCE_M - 1e-9
 
 
 @pytest.mark.timeout(120)
@@ -309,3 +313,111 @@ def test_a_morphing_formation_reaches_the_goal_only_in_a_shape_that_fits_it():
     assert h(wide)[0] == pytest.approx(6.0 - (st.goal_r - 0.3), abs=1e-6)
     a = Agent(Team(sc), None)
     assert isinstance(a.cost_to_go, ShapeCostToGo)
+
+
+@pytest.mark.timeout(120)
+def test_a_pair_below_the_hard_floor_may_only_move_away():
+    """Floors of a pair measured closer than rho + HARD_PAIR_CLEARANCE_M: its slack
+    exactly (no tolerance to slip), and the hard floor itself lies above rho."""
+    a = _floors_case(1.25)
+    st = a.stage
+    nA, nG = st.activeA.size, st.activeG.size
+    q = nA + nG + 1  # the UGV-pair slack
+    x = a._pack(a._x0)
+    ra, rg = a.node_refs(a.tree.root)
+    fl = np.empty(a.nf)
+    start_floors(x, ra, rg, nA, nG, a.tm, fl)
+    cur = np.empty(nA + nG + 3)
+    team_slack(x, nA, nG, a.tm, np.empty((nA, 3)), np.empty((nG, 2)), cur)
+    assert fl[q] == cur[q]
+    hard = np.empty(a.nf)
+    hard_floors(nA, nG, a.tm, hard)
+    c = a.team.scenario.constraints
+    need = c.ugv_rho_m + c.pair_margin_m
+    assert need + hard[q] == pytest.approx(c.ugv_rho_m + HARD_PAIR_CLEARANCE_M)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("carry_on", [True, False])
+def test_lazy_checks_hold_a_closing_pair_to_where_it_was(carry_on):
+    """Two parked cars 1.65 m apart (inside their 1.8 m margin) measured 1 cm closer every
+    cycle, references where they stand: no single check sees the pair close (the cars
+    are parked), but once below the hard floor (rho + 0.3 m) the floors the checks
+    carry fail it within the carry tolerance; checks that start afresh from each
+    measurement (the mutation) pass it all the way down, through rho."""
+    a = _floors_case(1.65)
+    st = a.stage
+    nA, nG = st.activeA.size, st.activeG.size
+    c = a.team.scenario.constraints
+    hard_sep = c.ugv_rho_m + HARD_PAIR_CLEARANCE_M
+    x0 = [x.copy() for x in a._x0]
+    mid = 0.5 * (x0[0][:2] + x0[1][:2])
+    carry = np.full(nA + nG + 3, -np.inf)
+    failed_at = None
+    for step in range(60):
+        sep = 1.65 - 0.01 * step
+        meas = [x.copy() for x in x0]
+        meas[0][:2] = mid - np.array([sep / 2, 0.0])
+        meas[1][:2] = mid + np.array([sep / 2, 0.0])
+        x = a._pack(meas)
+        rg = np.array([Team.safety_reference(m) for m in meas])
+        ra = np.zeros((0, 4))
+        L = 10
+        refsA = np.zeros((L, 0, 4))
+        refsG = np.ascontiguousarray(np.broadcast_to(rg, (L, *rg.shape)))
+        out = np.empty((L, x.size))
+        if not carry_on:
+            carry = np.full(nA + nG + 3, -np.inf)
+        if check_path(x, ra, rg, refsA, refsG, nA, nG, a.tm, L, out, carry) < L:
+            failed_at = sep
+            break
+    if carry_on:
+        assert failed_at is not None
+        assert hard_sep - CHECK_CARRY_TOLERANCE_M - 0.021 <= failed_at < hard_sep
+    else:
+        assert failed_at is None  # down to 1.06 m < rho = 1.2 m
+
+
+# -- after the plan has ended ------------------------------------------------------------
+
+
+def _arrived(starts, radius, goal):
+    """Two cars (declared slot order, no noise) whose plan has ended with the formation
+    centred at (11, 7): the agent and the cars' states."""
+    sc = _cars(
+        starts,
+        0.0,
+        radius,
+        goal,
+        noise={"profile": "none"},
+        initial_samples=0,
+        slot_assignment="fixed",
+    )
+    a = Agent(Team(sc), None)
+    x = [xx.copy() for xx in a._x0]
+    a.tree.set_root(np.array([11.0, 7.0]), 0.0, a._pack(x), 0, 0, 0.0, f=a.tree.F[a.tree.root])
+    a.arrived = True
+    return a, x
+
+
+@pytest.mark.timeout(120)
+def test_after_the_plan_ends_cars_do_not_drive_through_each_other():
+    """The plan ends with its slots swapped against where the cars stand (car 0 at
+    x = 10 with its slot at 14, car 1 at 12 with its slot at 8): driving straight to them
+    the cars meet head on. The arrival phase finds that with its check and re-assigns the
+    slots (each car to the near one); when no candidate passes, the safety action."""
+    a, x = _arrived([(10.0, 7.0), (12.0, 7.0)], 3.0, (11.0, 7.0))
+    _, rg = a.node_refs(a.tree.root)
+    assert rg[0, 0] == pytest.approx(14.0) and rg[1, 0] == pytest.approx(8.0)
+    events: list[str] = []
+    _, got, safety = a._arrival_refs(a._pack(x), x, events)
+    assert not safety
+    assert got[0, 0] == pytest.approx(8.0) and got[1, 0] == pytest.approx(14.0)
+    # slots 1 m apart (a formation narrower than its pair margin) for cars parked 1.3 m
+    # apart outside the goal region: every candidate brings the pair closer, below where
+    # it stands (under its hard floor it may only move away): the safety action
+    b, x2 = _arrived([(10.35, 7.0), (11.65, 7.0)], 0.5, (18.0, 7.0))
+    _, rg2, safety2 = b._arrival_refs(b._pack(x2), x2, events)
+    assert safety2
+    np.testing.assert_allclose(rg2[:, :2], np.array([[10.35, 7.0], [11.65, 7.0]]))
+    assert "safety action (closing on the final slots)" in events

@@ -32,6 +32,7 @@ One cycle (:meth:`Agent.cycle`), each step a method:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -39,7 +40,7 @@ import numpy as np
 
 from mrptree.errors import ConfigurationError, PlannerError
 from mrptree.formation import Formation
-from mrptree.mission import StagePlan, fit_slots, plan_stages
+from mrptree.mission import StagePlan, assign_slots, fit_slots, plan_stages
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
     FormationKernel,
@@ -63,6 +64,40 @@ from mrptree.sampling import Sampler
 from mrptree.team import Team
 
 EPS_SAMPLE_M = 0.05
+
+
+STUCK_IMPROVEMENT_M = 0.25
+"""At a local minimum (see :data:`STUCK_AFTER_S`) the best path must lower the cost-to-go
+(plus its time weight) by this much below the root's, else the team follows the root's
+largest branch (see :meth:`Agent.best_path`)."""
+
+STUCK_AFTER_S = 5.0
+"""The team is at a local minimum when its root's cost-to-go has not fallen by
+:data:`STUCK_PROGRESS_M` for this long."""
+
+STUCK_PROGRESS_M = 0.5
+
+ARRIVAL_HOLD_INSET_M = 0.5
+"""After the plan ends, a robot this far inside the goal region may hold where it is."""
+
+
+def formation_heading(psi: np.ndarray) -> float:
+    """Heading of a car formation rooted at the cars' headings ``psi``: their *axial*
+    mean (the mean direction of the lines they stand on, from the doubled angles), turned
+    to the side most of them face. A car can follow its slot forward or backing up, so
+    what it must turn through is its angle to that line, at most 90 degrees (rooting at
+    one car's heading leaves the others up to 180 degrees off). 0 with no cars; the first
+    car's heading when the lines cancel (e.g. two cars crossed at right angles)."""
+    psi = np.asarray(psi, dtype=np.float64)
+    if psi.size == 0:
+        return 0.0
+    c2, s2 = float(np.sum(np.cos(2.0 * psi))), float(np.sum(np.sin(2.0 * psi)))
+    if math.hypot(c2, s2) < 1e-6 * psi.size:
+        return float(psi[0])
+    h = 0.5 * math.atan2(s2, c2)
+    if float(np.sum(np.cos(psi - h))) < 0.0:
+        h = math.atan2(-math.sin(h), -math.cos(h))
+    return h
 
 
 @dataclass
@@ -180,6 +215,9 @@ class Agent:
         self.cycle_s = sc.timing.cycle_s
         self.horizon_nodes = max(1, int(round(pl.horizon_s / self.cycle_s)))
         self.lazy_nodes = int(round(pl.lazy_check_s / self.cycle_s))
+        self._explore_when_stuck = bool(pl.explore_when_stuck)
+        self._progress: tuple[float, int] = (math.inf, 0)
+        """(lowest root cost-to-go of the stage, the tick it was reached)."""
         self.stages = plan_stages(team)
         self.stage_index = 0
         self.arrived = False
@@ -207,10 +245,14 @@ class Agent:
         """Robot ids (scenario indices of the original team) in the current team order."""
         self.removed: list[int] = []
         self._x0 = team.initial_states()
+        self._seen: dict[int, np.ndarray] = {}
+        """Each robot's latest broadcast state (for a missing one after the plan ended)."""
         self._hold = [Team.safety_reference(x) for x in self._x0]
         self._anchor = np.zeros(0)
         """Floors no reset may go below until the team follows a plan again
         (see :meth:`_reset_root`)."""
+        self._check_carry = np.zeros(0)
+        """Floors the lazy checks hold measured constraints to (see :func:`check_path`)."""
         self._enter_stage(0, self._x0, tick=0)
         self.expand(pl.initial_samples)
         self.committed_fp = self.tree.fingerprint()
@@ -268,7 +310,29 @@ class Agent:
         """The tree's best path (slots from the root; no lazy check): the node with the
         least cost-to-go plus ``path_time_weight * speed * cycle`` per tick."""
         tree = self.tree
-        return tree.path_to(tree.best_node(self._time_weight()))
+        w = self._time_weight()
+        best = tree.best_node(w)
+        if best != tree.root and self._explore_when_stuck and self._stuck():
+            f = float(tree.hgoal[best]) + w * float(tree.tick[best] - tree.tick[tree.root])
+            if f >= float(tree.hgoal[tree.root]) - STUCK_IMPROVEMENT_M:
+                # nothing in the tree leads on: committing to the best node, about where
+                # the team is, would prune the tree to that node's few descendants every
+                # cycle, and no branch that leads out of the minimum would live long
+                # enough to be found; keep the most of the tree instead
+                best = tree.best_node_of_largest_branch(w)
+        return tree.path_to(best)
+
+    def _stuck(self) -> bool:
+        """Whether the root's cost-to-go has not fallen by :data:`STUCK_PROGRESS_M` for
+        :data:`STUCK_AFTER_S` (the tree's own data: every agent decides alike)."""
+        tree = self.tree
+        h = float(tree.hgoal[tree.root])
+        t = int(tree.tick[tree.root])
+        best_h, since = self._progress
+        if h < best_h - STUCK_PROGRESS_M or t < since:
+            self._progress = (h, t)
+            return False
+        return (t - since) * self.cycle_s >= STUCK_AFTER_S
 
     def node_refs(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
         return self.stage.formation.references(self.tree.C[slot], float(self.tree.H[slot]))
@@ -358,6 +422,7 @@ class Agent:
         self.stages[si] = fit_slots(self.team, self.stages[si], fit, mode)
         self.stage_index = si
         self._safety_refs = None
+        self._progress = (math.inf, tick)
         self.ctx = self._stage_context(si)
         self._reset_root(team_x, tick)
 
@@ -415,6 +480,7 @@ class Agent:
         ]
         # robots outside the tree hold where they are (their broadcast state)
         self._hold = [Team.safety_reference(x) for x in team_x]
+        self._seen = dict(enumerate(team_x))
         si = self.stage_index
         while si < len(self.stages) - 1 and self.stages[si].active.size == 0:
             si += 1
@@ -604,12 +670,14 @@ class Agent:
         pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
         pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
         c = self._free_centre(st.formation.centre_of(pa, pg))
-        h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
+        h = formation_heading(np.array([team_x[t][3] for t in st.activeG]))
         ra, rg = st.formation.references(c, h)
         fl = np.empty(self.nf)
         if prev_floors is None:
             start_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, fl)
             self._anchor = fl.copy()
+            # the lazy checks' floors start afresh with the floors (see check_path)
+            self._check_carry = np.full(st.active.size + 3, -np.inf)
         else:
             prev = np.maximum(prev_floors, self._anchor)
             reset_floors(x, ra, rg, st.activeA.size, st.activeG.size, self.tm, prev, fl)
@@ -669,7 +737,7 @@ class Agent:
         safety = False
         if self.arrived:
             pred = [None] * self.team.n  # the plan has ended: nothing left to predict
-            ra, rg = self.node_refs(self.tree.root)
+            ra, rg, safety = self._arrival_refs(self._pack(team_x), team_x, events)
         else:
             x_meas = self._pack(team_x)
             path = self._checked_path(x_meas, team_x, pred)
@@ -734,7 +802,9 @@ class Agent:
             m = team_meas[t]
             if m is None:
                 p = pred[t]
-                m = p if p is not None else self._x0[t]
+                m = p if p is not None else self._seen.get(t, self._x0[t])
+            else:
+                self._seen[t] = m
             team_x.append(np.asarray(m, dtype=np.float64))
         return team_x
 
@@ -786,8 +856,9 @@ class Agent:
                     refsA[j], refsG[j] = self.node_refs(s)
             out = np.empty((L, x_meas.size))
             r0A, r0G = self.node_refs(tree.root)
+            nA, nG = st.activeA.size, st.activeG.size
             bad = check_path(
-                x_meas, r0A, r0G, refsA, refsG, st.activeA.size, st.activeG.size, self.tm, L, out
+                x_meas, r0A, r0G, refsA, refsG, nA, nG, self.tm, L, out, self._check_carry
             )
             if bad >= L:
                 return path
@@ -800,24 +871,17 @@ class Agent:
         """Step 5: the safety action's references and the tree reset to where it leads.
 
         The stop point is latched: hovering/braking at a fixed point, not at the latest
-        (noisy, wind-blown) measurement, which would make the team drift. UAVs hover at
-        the planned position (the wind offset of the measured one would otherwise be
-        latched in and doubled); UGVs brake where they are.
+        (noisy) measurement, which would make the team drift. Every robot stops where it
+        is measured: UGVs brake, UAVs hover (their onboard disturbance observer holds the
+        point in wind, :func:`mrptree.control.quadrotor.disturbance_gain`). Hovering at
+        the *planned* position instead sends a UAV that lags its plan (flying upwind, a
+        plan faster than the wind lets it fly) metres back along a straight line nobody
+        checked.
         """
         st = self.stage
         self.safety_count += 1
         events.append("safety action")
-        if self._safety_refs is None:
-            self._safety_refs = (
-                np.array(
-                    [
-                        Team.safety_reference(pred[t] if pred[t] is not None else team_x[t])
-                        for t in st.activeA
-                    ]
-                ).reshape(-1, 4),
-                np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
-            )
-        ra, rg = self._safety_refs
+        ra, rg = self._latched_stop(team_x)
         xn = np.empty_like(x_meas)
         posA = np.empty((st.activeA.size, 3))
         posG = np.empty((st.activeG.size, 2))
@@ -834,6 +898,71 @@ class Agent:
             after[t] = xs
         self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
         return ra, rg
+
+    def _latched_stop(self, team_x: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The safety action's references, latched where the robots were measured when it
+        began (cleared when a plan is followed again)."""
+        st = self.stage
+        if self._safety_refs is None:
+            self._safety_refs = (
+                np.array([Team.safety_reference(team_x[t]) for t in st.activeA]).reshape(-1, 4),
+                np.array([Team.safety_reference(team_x[t]) for t in st.activeG]).reshape(-1, 3),
+            )
+        return self._safety_refs
+
+    def _arrival_refs(
+        self, x_meas: np.ndarray, team_x: list[np.ndarray], events: list[str]
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """After the plan has reached the last goal: references that close on the goal
+        region safely.
+
+        The robots still close on their final slots (a car may be metres behind its slot
+        when the plan ends, and drive into a car that is already on its own), and no tree
+        predicts that motion any more. Each cycle the candidates below are tried in
+        order; each is checked by propagating the measured team along it for the
+        lazy-check horizon (:func:`check_path`, the floors of the measured state: a pair
+        inside its margin may only move away), and the first that passes is followed:
+
+        1. the final node's slots;
+        2. the same slots re-assigned to the robots of each type by the least sum of
+           squared distances (:func:`mrptree.mission.assign_slots`: straight approaches that
+           do not cross);
+        3. robots already inside the goal region hold where they are, the others take
+           their re-assigned slot.
+
+        When none passes the team takes the safety action (latched where the robots
+        are). Every candidate is made from shared data only. Returns
+        ``(refA, refG, safety)``.
+        """
+        st = self.stage
+        r0A, r0G = self.node_refs(self.tree.root)
+        nA, nG = st.activeA.size, st.activeG.size
+        L = max(self.lazy_nodes, 1)
+        pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
+        pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
+        aA, aG = r0A.copy(), r0G.copy()
+        aA[:] = r0A[assign_slots(pa, r0A[:, :3])]
+        aG[:, :2] = r0G[assign_slots(pg, r0G[:, :2]), :2]
+        hA, hG = aA.copy(), aG.copy()
+        inside = st.goal_r - ARRIVAL_HOLD_INSET_M
+        for i, t in enumerate(st.activeA):
+            if np.hypot(*(team_x[t][:2] - st.goal_c)) <= inside:
+                hA[i] = Team.safety_reference(team_x[t])
+        for i, t in enumerate(st.activeG):
+            if np.hypot(*(team_x[t][:2] - st.goal_c)) <= inside:
+                hG[i] = Team.safety_reference(team_x[t])
+        out = np.empty((L, x_meas.size))
+        for ra, rg in ((r0A, r0G), (aA, aG), (hA, hG)):
+            refsA = np.ascontiguousarray(np.broadcast_to(ra, (L, *ra.shape)))
+            refsG = np.ascontiguousarray(np.broadcast_to(rg, (L, *rg.shape)))
+            carry = self._check_carry  # the same state floors for every candidate
+            if check_path(x_meas, r0A, r0G, refsA, refsG, nA, nG, self.tm, L, out, carry) >= L:
+                self._safety_refs = None
+                return ra, rg, False
+        self.safety_count += 1
+        events.append("safety action (closing on the final slots)")
+        ra, rg = self._latched_stop(team_x)
+        return ra, rg, True
 
     def _follow(self, slot: int, team_x, pred) -> tuple[np.ndarray, np.ndarray]:
         """Step 6: the corrected references of the path's first node, which becomes the

@@ -126,7 +126,7 @@ SLOT_MATCH_M = 0.3
 """A robot this close to its slot (after the assignment) is already in formation."""
 
 
-def _assign(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
+def assign_slots(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """Slot of each robot minimising the sum of squared distances (identity on ties)."""
     n = pos.shape[0]
     ident = np.arange(n)
@@ -179,8 +179,8 @@ def fit_slots(
     for _ in range(2):
         c = fitted.centre_of(pa, pg)
         ra, rg = f.references(c, 0.0)
-        permA = _assign(pa, ra[:, :3])
-        permG = _assign(pg, rg[:, :2])
+        permA = assign_slots(pa, ra[:, :3])
+        permG = assign_slots(pg, rg[:, :2])
         same = np.array_equal(permA, np.arange(f.nA)) and np.array_equal(permG, np.arange(f.nG))
         fitted = f if same else f.with_slots(permA, permG)
     if mode == "adapt" and f.nG >= 2 and f.dim == 2:

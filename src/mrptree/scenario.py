@@ -230,6 +230,10 @@ class Planner(_Strict):
     """Best path minimises cost-to-go + weight * (time along the path * formation speed)."""
     lazy_check_s: NonNegFloat = 1.0
     """How far ahead the lazy check propagates the measured team along the path."""
+    explore_when_stuck: bool = True
+    """When no node of the tree lowers the cost-to-go below the root's (a local minimum),
+    follow the root's largest branch instead of the best node, so the tree is not pruned
+    to a few nodes every cycle (see ``mrptree.agent.Agent.best_path``)."""
     margin_z: NonNegFloat = 2.0
     """Margins sized from uncertainty: obstacle margin + z * sigma_i, pair margin +
     z * sqrt(sigma_i^2 + sigma_j^2) (sigma: ``position_sigma_m``; 0 everywhere = the fixed

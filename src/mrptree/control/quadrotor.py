@@ -47,6 +47,11 @@ class QuadrotorControllerParams:
     max_velocity_error_m_s: float = 2.0
     max_tilt_rad: float = 0.6
     """Above this tilt the attitude error dominates: position terms are scaled down."""
+    disturbance_time_constant_s: float = 1.0
+    """Onboard disturbance observer (:func:`disturbance_gain`): time constant of its
+    estimate of the external acceleration (wind drag); 0 turns it off."""
+    max_disturbance_m_s2: float = 4.0
+    """Bound on the observer's estimate (per axis)."""
 
 
 def linearize_hover(params: QuadrotorParams, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -95,6 +100,44 @@ def _lqr_gain_cached(params: QuadrotorParams, cparams: QuadrotorControllerParams
     K = np.linalg.solve(R + Bd.T @ S @ Bd, Bd.T @ S @ Ad)
     K.setflags(write=False)
     return K
+
+
+@lru_cache(maxsize=64)
+def _disturbance_gain_cached(
+    params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float
+) -> np.ndarray:
+    A, B = linearize_hover(params)
+    K = _lqr_gain_cached(params, cparams, dt)
+    Ad, Bd = zoh_discretize(A, B, dt)
+    E = np.zeros((NX, 3))
+    E[3:6] = np.eye(3)  # an acceleration disturbance enters the velocity equations
+    _, Ed = zoh_discretize(A, E, dt)
+    P = np.zeros((NX, 3))
+    P[0:3] = np.eye(3)  # a shift of the position reference
+    # closed-loop steady state x = Ad x + Bd K (P s - x) + Ed d, position part set to 0
+    M = np.eye(NX) - Ad + Bd @ K
+    Ms = np.linalg.solve(M, Bd @ K @ P)[0:3]
+    Md = np.linalg.solve(M, Ed)[0:3]
+    G = -np.linalg.solve(Ms, Md)
+    G.setflags(write=False)
+    return G
+
+
+def disturbance_gain(
+    params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float
+) -> np.ndarray:
+    """Reference shift per unit of external acceleration (3 x 3, m per m/s^2) that
+    cancels the steady position offset the disturbance causes under this law.
+
+    The law has no integral action: a steady wind pushes a hovering quadrotor off its
+    reference (0.33 m in 5 m/s with the default parameters). The onboard disturbance
+    observer of :class:`mrptree.sim.world_sim.WorldSim` estimates the external
+    acceleration ``d`` as the low-passed difference between the measured acceleration and
+    the model's (no wind) for the applied input, and shifts the reference by ``G d``: the
+    robot then holds its reference in a steady wind, as the planner's prediction (no
+    wind) assumes. From the steady state of the linearised discrete closed loop.
+    """
+    return _disturbance_gain_cached(params, cparams, float(dt))
 
 
 def lqr_gain(params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float) -> np.ndarray:
@@ -171,6 +214,11 @@ class QuadrotorController:
     @property
     def K(self) -> np.ndarray:
         return lqr_gain(self.params, self.cparams, self.dt)
+
+    @property
+    def disturbance_gain(self) -> np.ndarray:
+        """(3, 3): see :func:`disturbance_gain`."""
+        return disturbance_gain(self.params, self.cparams, self.dt)
 
     @property
     def packed(self) -> np.ndarray:

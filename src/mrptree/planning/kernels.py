@@ -121,21 +121,6 @@ def _cross_slack_sized(posA, posG, sigA, sigG, rho, z):  # pragma: no cover - co
 
 
 @njit(cache=True)
-def _min_pair_sigma(sa, sb, same):  # pragma: no cover - compiled
-    """Smallest combined sqrt(s_i^2 + s_j^2) over the pairs of one kind (0 when none)."""
-    if same:
-        if sa.shape[0] < 2:
-            return 0.0
-        s = np.sort(sa)
-        return math.sqrt(s[0] * s[0] + s[1] * s[1])
-    if sa.shape[0] == 0 or sb.shape[0] == 0:
-        return 0.0
-    a = np.min(sa)
-    b = np.min(sb)
-    return math.sqrt(a * a + b * b)
-
-
-@njit(cache=True)
 def team_slack(x, nA, nG, tm, posA, posG, slack):  # pragma: no cover - compiled
     """Constraint slacks of a team state, written into ``slack`` (nA + nG + 3,).
 
@@ -189,8 +174,18 @@ HARD_CLEARANCE_M = 0.2
 """Absolute floor: no plan brings a body closer than this to an obstacle (unless it is
 already closer, when it may only move away)."""
 
-HARD_PAIR_FRACTION = 0.8
-"""Absolute floor: no plan brings a constrained pair closer than this * rho."""
+HARD_PAIR_CLEARANCE_M = 0.3
+"""Absolute floor: no plan brings a constrained pair closer than rho plus this (plus the
+sized part of its margin, when margins are sized): the floor sits *above* the G
+boundary rho, so that what a relaxed plan allows is never itself a G violation and
+the measurement and tracking error have this much room before the true pair is: about
+two standard deviations of the pair distance's error with the default noise (0.07 m)
+plus how far a pair closing at the cars' reverse speed, which a 1 s check from biased
+measured speeds does not see, closes before the braking stops it (0.1-0.15 m)."""
+
+CHECK_CARRY_TOLERANCE_M = 0.01
+"""How far below its best since it went below its hard floor the lazy check lets a
+measured constraint be (measurement noise between two cycles)."""
 
 RATCHET_TOLERANCE_M = 0.05
 """How far a relaxed constraint may slip back from the best slack it reached."""
@@ -200,40 +195,24 @@ RATCHET_TOLERANCE_M = 0.05
 def _first_floor(cur, hard, tol):  # pragma: no cover - compiled
     if cur >= 0.0:
         return 0.0  # met: an ordinary constraint (resets never erode a satisfied margin)
-    f = cur - tol
-    if cur >= hard:
-        f = max(f, hard)
-    return f
+    if cur < hard:
+        return cur  # already below the hard floor: it may only move away
+    return max(cur - tol, hard)
 
 
 @njit(cache=True)
 def hard_floors(nA, nG, tm, out):  # pragma: no cover - compiled
     """The absolute floor of every constraint (layout of :func:`start_floors`): a body
-    :data:`HARD_CLEARANCE_M` from an obstacle, a pair :data:`HARD_PAIR_FRACTION` * rho
-    apart (with sized margins, the smallest sized pair margin of each kind of pair), a
-    reference on the body radius."""
+    :data:`HARD_CLEARANCE_M` from an obstacle, a pair rho + :data:`HARD_PAIR_CLEARANCE_M`
+    apart (plus the sized part of its margin: the pair slack is measured against
+    rho + pair margin + z sigma, and only the fixed margin ``tm.pair_margin`` is given up),
+    a reference on the body radius."""
     pm = tm.pair_margin
     for i in range(nA + nG):
         mi = tm.marginA[i] if i < nA else tm.marginG[i - nA]
         out[i] = -mi + HARD_CLEARANCE_M
     for q in range(3):
-        if q == 0:
-            rho = tm.rho_uav - pm
-        elif q == 1:
-            rho = tm.rho_ugv - pm
-        else:
-            rho = tm.rho_cross - pm
-        pq = pm
-        if tm.sized:
-            # one floor per kind of pair: the smallest sized margin among them (so no
-            # pair may go below HARD_PAIR_FRACTION * rho)
-            if q == 0:
-                pq = pm + tm.z * _min_pair_sigma(tm.sigA, tm.sigA, True)
-            elif q == 1:
-                pq = pm + tm.z * _min_pair_sigma(tm.sigG, tm.sigG, True)
-            else:
-                pq = pm + tm.z * _min_pair_sigma(tm.sigA, tm.sigG, False)
-        out[nA + nG + q] = -pq - (1.0 - HARD_PAIR_FRACTION) * rho
+        out[nA + nG + q] = min(0.0, -pm + HARD_PAIR_CLEARANCE_M)
     nS = nA + nG + 3
     for i in range(nA + nG):
         # references are virtual targets: their hard floor is the body radius
@@ -644,14 +623,22 @@ def _dist(c, s):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def check_path(
-    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, out_states
+    x0, ref0A, ref0G, refsA, refsG, nA, nG, tm, n_steps, out_states, carry
 ):  # pragma: no cover - compiled
     """Lazy check: propagate the measured team along given references (n_steps cycles).
 
     Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
     Floors start from the measured state and the root's references
-    (:func:`start_floors`): the check asks whether the path is still feasible from where
-    the team is; the path's own nodes keep the tree's floors.
+    (:func:`start_floors`). A constraint measured below its hard floor (a pair closer
+    than rho + :data:`HARD_PAIR_CLEARANCE_M`, a body closer than
+    :data:`HARD_CLEARANCE_M` to an obstacle) is held, across cycles as within one, to
+    the best slack it has had since it went below, less :data:`CHECK_CARRY_TOLERANCE_M`:
+    ``carry`` (nA + nG + 3,) keeps those floors between calls (updated in place; a
+    constraint back at its hard floor clears its entry). With floors fresh from each
+    measurement, a pair that closes slower than the check can see, a few cm per second,
+    passes every check while it closes, down to contact.
+    The check asks whether the path is still feasible from where the team is; the path's
+    own nodes keep the tree's floors.
     """
     nS = nA + nG + 3
     posA = np.empty((nA, 3))
@@ -661,6 +648,19 @@ def check_path(
     xn = np.empty(x0.shape[0])
     floor = np.empty(nS + nA + nG)
     start_floors(x0, ref0A, ref0G, nA, nG, tm, floor)
+    hard = np.empty(nS + nA + nG)
+    hard_floors(nA, nG, tm, hard)
+    for i in range(nS):
+        if floor[i] >= hard[i]:
+            carry[i] = -np.inf  # at or above its hard floor: the fresh floor holds it there
+            continue
+        # below the hard floor (its fresh floor is its slack): it may only move away
+        # from the best it has been since it went below
+        c = floor[i] - CHECK_CARRY_TOLERANCE_M
+        if c > carry[i]:
+            carry[i] = c
+        if carry[i] > floor[i]:
+            floor[i] = carry[i]
     sfloor = floor[:nS]
     rfloor = floor[nS:]
     rcur = np.empty(nA + nG)

@@ -59,6 +59,17 @@ def _nearest_scan(C, alive, keys, n, q, groups):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _beats(f, i, bestf, best, ticks, keys):  # pragma: no cover - compiled
+    """Whether node ``i`` at value ``f`` beats the best so far (ties: earliest tick, then
+    smallest key)."""
+    if best < 0 or f < bestf:
+        return True
+    return f == bestf and (
+        ticks[i] < ticks[best] or (ticks[i] == ticks[best] and keys[i] < keys[best])
+    )
+
+
+@njit(cache=True)
 def _best_node(hgoal, ticks, keys, alive, n, root, time_weight):  # pragma: no cover - compiled
     """argmin over alive non-root nodes of hgoal + time_weight * (tick - root tick);
     ties: earliest tick, then smallest key."""
@@ -69,14 +80,47 @@ def _best_node(hgoal, ticks, keys, alive, n, root, time_weight):  # pragma: no c
         if not alive[i] or i == root:
             continue
         f = hgoal[i] + time_weight * (ticks[i] - t0)
-        if (
-            best < 0
-            or f < bestf
-            or (
-                f == bestf
-                and (ticks[i] < ticks[best] or (ticks[i] == ticks[best] and keys[i] < keys[best]))
-            )
+        if _beats(f, i, bestf, best, ticks, keys):
+            best = i
+            bestf = f
+    return best
+
+
+@njit(cache=True)
+def _best_in_largest_branch(
+    parent, hgoal, ticks, keys, alive, n, root, time_weight
+):  # pragma: no cover - compiled
+    """The best node (as :func:`_best_node`) of the root's largest branch: the child of
+    the root with the most alive descendants (ties: smallest key). -1 when the root has
+    no child. Parents precede children in storage order."""
+    top = np.full(n, -1, dtype=np.int64)
+    count = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        if not alive[i] or i == root:
+            continue
+        p = parent[i]
+        if p == root:
+            top[i] = i
+        elif p >= 0 and top[p] >= 0:
+            top[i] = top[p]
+        if top[i] >= 0:
+            count[top[i]] += 1
+    big = -1
+    for i in range(n):
+        if top[i] == i and (
+            big < 0 or count[i] > count[big] or (count[i] == count[big] and keys[i] < keys[big])
         ):
+            big = i
+    if big < 0:
+        return -1
+    best = -1
+    bestf = np.inf
+    t0 = ticks[root]
+    for i in range(n):
+        if top[i] != big:
+            continue
+        f = hgoal[i] + time_weight * (ticks[i] - t0)
+        if _beats(f, i, bestf, best, ticks, keys):
             best = i
             bestf = f
     return best
@@ -315,6 +359,23 @@ class Tree:
         b = int(
             _best_node(
                 self.hgoal, self.tick, self.key, self.alive, self.n, self.root, float(time_weight)
+            )
+        )
+        return self.root if b < 0 else b
+
+    def best_node_of_largest_branch(self, time_weight: float = 0.0) -> int:
+        """The best node (as :meth:`best_node`) among the descendants of the root's child
+        with the most descendants; the root when it has no child."""
+        b = int(
+            _best_in_largest_branch(
+                self.parent,
+                self.hgoal,
+                self.tick,
+                self.key,
+                self.alive,
+                self.n,
+                self.root,
+                float(time_weight),
             )
         )
         return self.root if b < 0 else b

@@ -56,13 +56,48 @@ WALK_MODELS = ("ou", "random-walk")
 
 
 @njit(cache=True)
-def _substep(xA, mA, refA, PA, KA, CA, wind, xG, mG, refG, PG, CG, dt):  # pragma: no cover
+def _observe(mA, pmA, puA, PA, obs, dA, dt):  # pragma: no cover - compiled
+    """One step of the UAVs' disturbance observers: ``dA`` (nA, 3) moves toward the
+    measured velocity change minus the model's (one RK4 step, no wind) for the input
+    applied since the previous measurement ``pmA``, per second; ``obs`` (nA, 2) holds
+    each observer's gain (0 = off) and bound."""
+    f = np.empty(12)
+    ws = np.empty((5, 12))
+    zero = np.zeros(3)
+    for i in range(mA.shape[0]):
+        b = obs[i, 0]
+        if b <= 0.0:
+            continue
+        # the model's step (the same integrator as the truth's): with no wind and exact
+        # measurements the residual is exactly zero and so is the shift
+        quad_rk4(pmA[i], puA[i], zero, PA[i], dt, f, ws)
+        for a in range(3):
+            r = (mA[i, 3 + a] - f[3 + a]) / dt
+            d = dA[i, a] + b * (r - dA[i, a])
+            dA[i, a] = min(max(d, -obs[i, 1]), obs[i, 1])
+
+
+@njit(cache=True)
+def _substep(
+    xA, mA, refA, PA, KA, CA, GA, dA, puA, wind, xG, mG, refG, PG, CG, dt
+):  # pragma: no cover
     u = np.empty(4)
     o = np.empty(12)
     e = np.empty(12)
+    r = np.empty(4)
     wsA = np.empty((5, 12))
     for i in range(xA.shape[0]):
-        quad_control(mA[i], refA[i], KA[i], CA[i], u, e)
+        # the reference shifted by G d: the observer's estimate of the wind's push
+        # cancelled (mrptree.control.quadrotor.disturbance_gain)
+        for a in range(3):
+            acc = refA[i, a]
+            for b in range(3):
+                acc += GA[i, a, b] * dA[i, b]
+            r[a] = acc
+        r[3] = refA[i, 3]
+        quad_control(mA[i], r, KA[i], CA[i], u, e)
+        for a in range(4):
+            puA[i, a] = u[a]
         quad_rk4(xA[i], u, wind, PA[i], dt, o, wsA)
         xA[i] = o
     ug = np.empty(2)
@@ -235,6 +270,23 @@ class WorldSim:
         self._init_walks()
         PA, KA, CA, radA, PG, CG, radG = team.packed
         self._pk = (PA, KA, CA, PG, CG)
+        # the UAVs' onboard disturbance observers (see _observe and disturbance_gain)
+        ctrlA = team.controllers[:nA]
+        self._GA = np.array([c.disturbance_gain for c in ctrlA]).reshape(nA, 3, 3)
+        self._obs = np.array(
+            [
+                [
+                    self.dt / (c.cparams.disturbance_time_constant_s + self.dt)
+                    if c.cparams.disturbance_time_constant_s > 0
+                    else 0.0,
+                    c.cparams.max_disturbance_m_s2,
+                ]
+                for c in ctrlA
+            ]
+        ).reshape(nA, 2)
+        self.dA = np.zeros((nA, 3))
+        """Each UAV's observer estimate of the external acceleration (m/s^2)."""
+        self._puA = np.zeros((nA, 4))
         self._radA = radA
         self._radG = radG
         self.safety = SafetyMonitor(team)
@@ -374,6 +426,7 @@ class WorldSim:
         refA = np.ascontiguousarray(refA, dtype=np.float64).reshape(self.team.nA, 4)
         refG = np.ascontiguousarray(refG, dtype=np.float64).reshape(self.team.nG, 3)
         for _ in range(self.substeps):
+            pmA = self.mA.copy()
             _substep(
                 self.xA,
                 self.mA,
@@ -381,6 +434,9 @@ class WorldSim:
                 PA,
                 KA,
                 CA,
+                self._GA,
+                self.dA,
+                self._puA,
                 self.wind,
                 self.xG,
                 self.mG,
@@ -390,5 +446,6 @@ class WorldSim:
                 self.dt,
             )
             self._filter()
+            _observe(self.mA, pmA, self._puA, PA, self._obs, self.dA, self.dt)
             self.safety.observe(self.xA, self.xG, self._radA, self._radG)
             self.safety.observe_measured(self.mA, self.mG, self._radA, self._radG)
