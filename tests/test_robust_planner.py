@@ -421,3 +421,50 @@ def test_after_the_plan_ends_cars_do_not_drive_through_each_other():
     assert safety2
     np.testing.assert_allclose(rg2[:, :2], np.array([[10.35, 7.0], [11.65, 7.0]]))
     assert "safety action (closing on the final slots)" in events
+
+
+# -- UAVs near the floor and in the wind --------------------------------------------------
+
+
+def _uav_pair():
+    """Two UAVs only, one stage, the bundled towers, both starting 1 m above the ground
+    (inside their obstacle margin of the floor), in the default noise and 5 m/s wind."""
+    d = _bundled()
+    d["groups"] = [g for g in d["groups"] if g["type"] == "uav"]
+    d["robots"] = [
+        {"name": "uav0", "type": "uav", "group": "air", "start": [6.0, 4.0, 1.0]},
+        {"name": "uav1", "type": "uav", "group": "air", "start": [6.0, 7.0, 1.0]},
+    ]
+    d["mission"] = {
+        "stages": [
+            {
+                "name": "search",
+                "groups": ["air"],
+                "formation": "separate",
+                "sample_altitude_m": [1.5, 4.0],
+                "goal": {"center_m": [21.0, 33.0], "radius_m": 5.0},
+            }
+        ]
+    }
+    return parse_scenario(d, "<test>")
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("seed", [2, 3])
+def test_uavs_starting_near_the_floor_climb_out_and_fly(seed):
+    """The issue's case (seeds 2 and 3 never left the start area, about 3000 safety actions
+    each, the pair drifting downwind while 'hovering'): the pair climbs out of the floor's
+    margin and flies the 35 m in well under a minute, with few safety actions and no
+    contact."""
+    from mrptree.sim.run import MissionRunner
+
+    res = MissionRunner(
+        _uav_pair().model_copy(update={"seed": seed}), planners="shared", max_duration_s=90.0
+    ).run()
+    s = res.summary
+    assert s.mission_complete and s.completion_time_s < 45.0
+    assert s.safety_actions <= 10
+    assert (s.collisions.obstacle, s.collisions.inter_robot) == (0, 0)
+    z = res.log["true_uav"][:, :, 2]
+    t = res.log["t"]
+    assert z[t > 5.0].min() > 1.0  # out of the start height within 5 s and never back down

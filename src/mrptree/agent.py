@@ -81,25 +81,6 @@ ARRIVAL_HOLD_INSET_M = 0.5
 """After the plan ends, a robot this far inside the goal region may hold where it is."""
 
 
-def formation_heading(psi: np.ndarray) -> float:
-    """Heading of a car formation rooted at the cars' headings ``psi``: their *axial*
-    mean (the mean direction of the lines they stand on, from the doubled angles), turned
-    to the side most of them face. A car can follow its slot forward or backing up, so
-    what it must turn through is its angle to that line, at most 90 degrees (rooting at
-    one car's heading leaves the others up to 180 degrees off). 0 with no cars; the first
-    car's heading when the lines cancel (e.g. two cars crossed at right angles)."""
-    psi = np.asarray(psi, dtype=np.float64)
-    if psi.size == 0:
-        return 0.0
-    c2, s2 = float(np.sum(np.cos(2.0 * psi))), float(np.sum(np.sin(2.0 * psi)))
-    if math.hypot(c2, s2) < 1e-6 * psi.size:
-        return float(psi[0])
-    h = 0.5 * math.atan2(s2, c2)
-    if float(np.sum(np.cos(psi - h))) < 0.0:
-        h = math.atan2(-math.sin(h), -math.cos(h))
-    return h
-
-
 @dataclass
 class CycleResult:
     tick: int
@@ -670,7 +651,7 @@ class Agent:
         pa = np.array([team_x[t][:3] for t in st.activeA]).reshape(-1, 3)
         pg = np.array([team_x[t][:2] for t in st.activeG]).reshape(-1, 2)
         c = self._free_centre(st.formation.centre_of(pa, pg))
-        h = formation_heading(np.array([team_x[t][3] for t in st.activeG]))
+        h = float(team_x[st.activeG[0]][3]) if st.activeG.size else 0.0
         ra, rg = st.formation.references(c, h)
         fl = np.empty(self.nf)
         if prev_floors is None:
