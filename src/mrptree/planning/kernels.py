@@ -647,9 +647,12 @@ def check_path(
     x = x0.copy()
     xn = np.empty(x0.shape[0])
     floor = np.empty(nS + nA + nG)
-    start_floors(x0, ref0A, ref0G, nA, nG, tm, floor)
     hard = np.empty(nS + nA + nG)
     hard_floors(nA, nG, tm, hard)
+    # start_floors, with the hard floors computed once for the carry below too
+    _slacks(x0, ref0A, ref0G, nA, nG, tm, floor)
+    for i in range(floor.shape[0]):
+        floor[i] = _first_floor(floor[i], hard[i], RATCHET_TOLERANCE_M)
     for i in range(nS):
         if floor[i] >= hard[i]:
             carry[i] = -np.inf  # at or above its hard floor: the fresh floor holds it there
