@@ -127,6 +127,11 @@ GOAL_FIT_MARGIN_M = 0.3
 goal region."""
 
 
+BLOCKED_SEARCH_M = 5.0
+"""How far from where a stage begins :meth:`Agent._blocked` looks for a cell with a free
+path to the goal (a formation starting inside its margins may first move this far)."""
+
+
 class ShapeCostToGo(EuclideanHeuristic):
     """Cost-to-go of a morphing formation (:meth:`mrptree.formation.Formation.morphing`):
     the centre's, plus how far the slots' shape at ``lam`` sticks out of the goal region
@@ -202,6 +207,8 @@ class Agent:
         self.stages = plan_stages(team)
         self.stage_index = 0
         self.arrived = False
+        self.blocked: str | None = None
+        """Why the current stage cannot be done from where it began (see :meth:`_blocked`)."""
         self._k = 0
         self.safety_count = 0
         self.k_clamps = 0
@@ -406,6 +413,36 @@ class Agent:
         self._progress = (math.inf, tick)
         self.ctx = self._stage_context(si)
         self._reset_root(team_x, tick)
+        self.blocked = self._blocked()
+
+    def _blocked(self) -> str | None:
+        """Why the current stage cannot be done from where it begins (None: it can, or
+        the cost-to-go has no field to tell, e.g. ``euclidean``): no cell of the geodesic
+        field within :data:`BLOCKED_SEARCH_M` (or twice the formation's radius) of the
+        root's centre has a free path to the goal, so no plan that keeps the planning
+        margins (sized from uncertainty, when they are) reaches it. Shared data only (the
+        root, the map, the margins): every agent decides alike. The tick core ends the
+        run at once with this reason (:class:`mrptree.tick.ProgressWatch`) instead of
+        holding the team for ``timing.stall_s``: robots that have not moved stay put."""
+        h = self.cost_to_go
+        base = h.base if isinstance(h, ShapeCostToGo) else h
+        if not isinstance(base, GeodesicHeuristic):
+            return None
+        st = self.stage
+        c = self.tree.C[self.tree.root][:2]
+        r = max(BLOCKED_SEARCH_M, 2.0 * st.formation.radius)
+        if base.connected_near(c, r):
+            return None
+        groups = "+".join(st.stage.groups)
+        sized = (
+            " (sized from position_sigma_m)" if bool(np.any(self.team.position_sigmas > 0)) else ""
+        )
+        return (
+            f"no free path for formation {groups!r} of stage {st.stage.name!r} from where the "
+            f"stage begins, centre ({c[0]:.1f}, {c[1]:.1f}): nowhere within {r:.1f} m of it "
+            f"does the formation with its planning margins{sized} have a way to the goal "
+            f"(`mrptree check` says where it narrows)"
+        )
 
     def _kernel_tuple(self, st: StagePlan) -> TeamKernel:
         """The team record of stage ``st`` with the extra obstacles added."""

@@ -207,6 +207,15 @@ def run(
         ),
     ] = Planners.auto,
     noise: Annotated[str | None, typer.Option(help="noise profile: none, default, paper")] = None,
+    planner_mode: Annotated[
+        str,
+        typer.Option(
+            "--mode",
+            help="planner mode: default (the scenario as written) or paper (Euclidean "
+            "cost-to-go, no time weight, no samples before tick 0, no planning margins; "
+            "see mrptree.modes)",
+        ),
+    ] = "default",
     max_duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     plots: Annotated[bool, typer.Option(help="write top_view.png and view_3d.png")] = True,
     animate: Annotated[
@@ -219,6 +228,12 @@ def run(
         err.print("[bold red]error:[/] --alpha must be >= 0")
         raise typer.Exit(2)
     sc = _load(scenario, **overrides)
+    from mrptree.modes import MODES, apply_mode
+
+    if planner_mode not in MODES:
+        err.print(f"[bold red]error:[/] --mode {planner_mode!r}; allowed: {', '.join(MODES)}")
+        raise typer.Exit(2)
+    sc = apply_mode(sc, planner_mode)
     if animate:
         _need_extra("viz", "imageio_ffmpeg", "PIL")
     from mrptree.runlog import save_run

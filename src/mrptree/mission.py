@@ -80,11 +80,12 @@ def plan_stages(team: Team) -> list[StagePlan]:
         for g in groups:
             members = [t for t, i in enumerate(team.order) if sc.robots[i].group == g.name]
             (activeA if g.type == "uav" else activeG).extend(members)
+            radius = team.group_radius(g.name)
             if g.type == "uav":
                 yaw = sc.robots[team.order[members[0]]].yaw_rad if members else 0.0
-                uav_groups.append((len(members), g.radius_m, g.phase_rad, g.altitude_m, yaw))
+                uav_groups.append((len(members), radius, g.phase_rad, g.altitude_m, yaw))
             else:
-                ugv_groups.append((len(members), g.radius_m, g.phase_rad))
+                ugv_groups.append((len(members), radius, g.phase_rad))
                 if g.turn_radius_m is not None:
                     r_turn = g.turn_radius_m
                 else:
@@ -156,7 +157,8 @@ def fit_slots(
     * ``"adapt"``: ``"assign"``, then, when a car is still more than
       :data:`SLOT_MATCH_M` from its slot: the cars keep the shape they stand in (their
       offsets from their centre become the ground slots) when it is no wider than the
-      declared circle plus the cars' rho; a wider shape becomes a *morphing* formation
+      declared circle plus the cars' rho and keeps every pair's (sized) pair distance; a
+      wider or tighter shape becomes a *morphing* formation
       (:meth:`~mrptree.formation.Formation.morphing`: one more sampled coordinate takes
       the slots from the cars' shape to the assigned slots, so the tree forms up on the
       way, where there is room). Cars cannot slide sideways into slots: nine cars of
@@ -190,7 +192,14 @@ def fit_slots(
             off = pg - pg.mean(axis=0)
             rho = team.scenario.constraints.ugv_rho_m
             wide = float(np.max(np.linalg.norm(off, axis=1)))
-            if wide <= f.radius + rho:
+            _, pm = team.margins()
+            ig = np.asarray(st.activeG, dtype=np.int64)
+            iu = np.triu_indices(f.nG, 1)
+            gap = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)[iu]
+            # (checked with sized margins only: fixed-margin runs keep their behaviour)
+            sized = team.scenario.planner.margin_z > 0 and bool(np.any(team.position_sigmas > 0))
+            keeps = not sized or bool(np.all(gap >= rho + pm[np.ix_(ig, ig)][iu]))
+            if wide <= f.radius + rho and keeps:
                 # compact enough to pass where the declared one does: keep it
                 fitted = replace(
                     f.with_slots(permA, permG, bG=off + f.bG.mean(axis=0)),

@@ -20,6 +20,10 @@ from mrptree.formation import circle_offsets
 from mrptree.planning.kdata import TeamKernel
 from mrptree.scenario import Scenario
 
+FORMATION_FIT_SLACK_M = 0.2
+"""With sized margins, neighbouring formation slots sit this far beyond their sized pair
+distance (see :meth:`Team.group_radius`): room for the tracking error in formation."""
+
 
 @dataclass(frozen=True)
 class Team:
@@ -121,12 +125,36 @@ class Team:
         pm = float(sc.constraints.pair_margin_m)
         return base + z * s, pm + z * np.sqrt(s[:, None] ** 2 + s[None, :] ** 2)
 
+    def group_radius(self, name: str, sigmas: np.ndarray | None = None) -> float:
+        """Radius (m) of group ``name``'s formation circle as planned: the declared
+        ``radius_m`` or, when margins are sized from uncertainty (``planner.margin_z`` > 0
+        and a member declares ``position_sigma_m`` > 0), the radius whose neighbouring
+        slots are :data:`FORMATION_FIT_SLACK_M` beyond the largest sized pair distance
+        (rho + pair margin + z sqrt(sigma_i^2 + sigma_j^2)) among its members, when that
+        is larger. A formation whose slots sit inside their own pair margin would start
+        every plan with that constraint relaxed and hold the robots closer than their
+        position error allows (issue 12: at 1 m of error the robots of a held formation
+        drift through each other with their measurements); with sized margins it grows
+        with the error instead. Computed from shared data: every agent plans alike."""
+        sc = self.scenario
+        g = sc.group(name)
+        members = [self.team_index(i) for i, r in enumerate(sc.robots) if r.group == name]
+        s = self.position_sigmas if sigmas is None else np.asarray(sigmas, dtype=np.float64)
+        n = len(members)
+        if n < 2 or float(sc.planner.margin_z) <= 0.0 or not np.any(s[members] > 0.0):
+            return float(g.radius_m)
+        _, pm = self.margins(s)
+        idx = np.array(members)
+        need = sc.rho(g.type) + float(np.max(pm[np.ix_(idx, idx)])) + FORMATION_FIT_SLACK_M
+        return max(float(g.radius_m), float(need / (2.0 * np.sin(np.pi / n))))
+
     def formation_fit(self, sigmas: np.ndarray | None = None) -> list[dict]:
         """Whether each group's formation keeps its own robots apart by their (sized) pair
-        distance: per group with several robots, the smallest slot spacing and the largest
-        ``rho + pair margin`` among its pairs. A group whose slots are closer than that
-        starts every plan inside a margin (the constraint is relaxed and can never be met),
-        so the planner cannot keep the sized margin; ``fits`` is then False."""
+        distance: per group with several robots, the smallest slot spacing of the declared
+        circle and the largest ``rho + pair margin`` among its pairs. A group whose slots
+        are closer than that would start every plan inside a margin; with sized margins
+        the planned circle grows (:meth:`group_radius`: ``radius_m``, the declared
+        ``declared_radius_m``), with fixed margins ``fits`` is False."""
         sc = self.scenario
         _, pm = self.margins(sigmas)
         out = []
@@ -140,8 +168,17 @@ class Team:
             idx = np.array(members)
             sub = pm[np.ix_(idx, idx)][np.triu_indices(len(members), 1)]
             need = float(sc.rho(g.type) + np.max(sub))
+            radius = self.group_radius(g.name, sigmas)
             out.append(
-                {"group": g.name, "spacing_m": spacing, "needed_m": need, "fits": spacing >= need}
+                {
+                    "group": g.name,
+                    "spacing_m": spacing,
+                    "needed_m": need,
+                    "declared_radius_m": float(g.radius_m),
+                    "radius_m": radius,
+                    "enlarged": radius > float(g.radius_m),
+                    "fits": spacing >= need or radius > float(g.radius_m),
+                }
             )
         return out
 

@@ -213,6 +213,8 @@ class ProgressWatch:
         self._anchor_tick = -1
         self.stalled_at: int | None = None
         """The first tick a stall was decided at (None: no stall)."""
+        self.blocked: str | None = None
+        """Why the stage could not be done at all (:meth:`block`; None: not blocked)."""
 
     def restart(self) -> None:
         """Restart the clock at the next observation (e.g. the team changed)."""
@@ -238,6 +240,14 @@ class ProgressWatch:
             return True
         return False
 
+    def block(self, tick: int, reason: str) -> bool:
+        """The stage cannot be done from where it began (``mrptree.agent.Agent.blocked``):
+        a stall decided at once, with ``reason``."""
+        if self.stalled_at is None:
+            self.stalled_at = tick
+            self.blocked = reason
+        return True
+
     def _goal(self) -> str:
         si, arrived = self.phase if self.phase is not None else (0, False)
         name = self.names[si]
@@ -250,6 +260,9 @@ class ProgressWatch:
         """
         if end_reason == "complete":
             return None
+        if end_reason == "stalled" and self.blocked is not None:
+            at_s = (self.stalled_at or 0) * self.cycle_s
+            return f"stalled: {self.blocked} (stopped at t={at_s:.1f} s)"
         if end_reason == "stalled":
             at = (
                 ""
@@ -513,9 +526,12 @@ class TickCore:
             and bool(np.hypot(x[0] - self.goal_c[0], x[1] - self.goal_c[1]) <= self.goal_r)
             for x in self._last_stage(seen)
         )
-        stalled = not complete and self.progress.observe(
-            tick, res.stage, res.arrived, self._to_go(res.arrived, seen)
-        )
+        if not complete and agent.blocked is not None and not res.arrived:
+            stalled = self.progress.block(tick, agent.blocked)
+        else:
+            stalled = not complete and self.progress.observe(
+                tick, res.stage, res.arrived, self._to_go(res.arrived, seen)
+            )
         if self.snapshots is not None:
             self.snapshots.after_cycle(tick, res.stage)
         return TickOutcome(

@@ -19,6 +19,7 @@ class StudyName(str, Enum):
     figure5 = "figure5"
     timing = "timing"
     correction = "correction"
+    ablation = "ablation"
     noise = "noise"
     robustness = "robustness"
     faults = "faults"
@@ -122,7 +123,8 @@ def experiment(
         typer.Option(
             min=1,
             help="trials (figure4/5: seeds, default 1; timing: per team size, default 40; "
-            "correction: pairs, default 200; noise: seeds per cell, default 10)",
+            "correction: pairs, default 200; noise: seeds per cell, default 10; ablation: "
+            "seeds per configuration, default 20)",
         ),
     ] = None,
     jobs: Annotated[
@@ -184,6 +186,18 @@ def experiment(
     alphas: Annotated[
         str | None, typer.Option(help="noise: correction gains, comma-separated (default 0.1,0)")
     ] = None,
+    level: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0,
+            help="correction: run at this position-error level L in m (the noise sweep's "
+            "walk: stationary std L per axis, velocity L/10; default: the scenario's noise)",
+        ),
+    ] = None,
+    margins: Annotated[
+        str,
+        typer.Option(help="correction at --level: fixed or sized margins (default sized)"),
+    ] = "sized",
     margin_z: Annotated[
         float | None,
         typer.Option(min=0.0, help="noise: margin sizing factor z (default: the scenario's)"),
@@ -192,9 +206,9 @@ def experiment(
         bool,
         typer.Option(
             "--quick",
-            help="noise: one level, one seed, 3 s missions; robustness: scenario 0 of each "
-            "family, seed 1, missions capped at 90 s; faults: one realtime run at 20 % loss "
-            "across the stage switch, 12 s (CI)",
+            help="noise, ablation: one level, one seed, 3 s missions; robustness: scenario 0 "
+            "of each family, seed 1, missions capped at 90 s; faults: one realtime run at "
+            "20 % loss across the stage switch, 12 s (CI)",
         ),
     ] = False,
     families: Annotated[
@@ -261,6 +275,8 @@ def experiment(
         alphas=_floats(alphas, "--alphas", False),
         quick=quick,
         z=margin_z,
+        level=level,
+        margins=margins,
         families=_family_names(families),
         per_family=per_family,
         seeds=_seeds(seeds),

@@ -89,6 +89,10 @@ class StudyOptions:
     missions)."""
     z: float | None = None
     """noise: the planner's margin_z (None: the scenario's)."""
+    level: float | None = None
+    """correction: the position-error level (m; None: the scenario's noise)."""
+    margins: str = "sized"
+    """correction at ``level``: ``fixed`` or ``sized`` margins."""
     families: list[str] | None = None
     """robustness: the scenario families (None: every family)."""
     per_family: int | None = None
@@ -852,13 +856,17 @@ def correction_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, A
     cap = float(opts.max_duration_s or CORRECTION_CAP_S)
     noise = opts.noise or sc.noise.profile
     budget = int(opts.budget or sc.planner.samples_per_cycle)
+    level = opts.level
+    if level is not None and opts.margins not in ("fixed", "sized"):
+        raise ExperimentError(f"--margins {opts.margins!r}; allowed: fixed, sized")
+    at = "" if level is None else f"|L={level:g}|margins={opts.margins}"
     trials = []
     for i in range(n):
         for alpha in (CORRECTION_ALPHA, 0.0):
             trials.append(
                 Trial(
                     id=f"correction|{sc.name}|seed={seed0 + i}|alpha={alpha:g}|cap={cap:g}|"
-                    f"noise={noise}|budget={budget}",
+                    f"noise={noise}|budget={budget}{at}",
                     fn="mission_trial",
                     params={
                         "scenario": scen,
@@ -867,11 +875,15 @@ def correction_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, A
                         "max_duration_s": cap,
                         "noise": opts.noise,
                         "budget": budget,
+                        "position_error_m": level,
+                        "margins": opts.margins if level is not None else None,
                     },
                 )
             )
     meta = {
         "scenario": sc.name,
+        "level": level,
+        "margins": opts.margins if level is not None else None,
         "pairs": n,
         "seed0": seed0,
         "cap_s": cap,
@@ -1223,6 +1235,10 @@ def run_study(name: str, opts: StudyOptions, out: Path, executor: Executor) -> S
         return run_timing(opts, out, executor)
     if name == "correction":
         return run_correction(opts, out, executor)
+    if name == "ablation":
+        from mrptree.experiments.ablation import run_ablation
+
+        return run_ablation(opts, out, executor)
     if name == "noise":
         from mrptree.experiments.noise import run_noise
 
@@ -1238,7 +1254,7 @@ def run_study(name: str, opts: StudyOptions, out: Path, executor: Executor) -> S
     if name == "all":
         return run_all(opts, out, executor)
     raise ExperimentError(
-        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, noise, "
+        f"unknown study {name!r}; allowed: figure4, figure5, timing, correction, ablation, noise, "
         "robustness, faults, all"
     )
 

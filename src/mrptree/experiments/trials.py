@@ -36,19 +36,27 @@ PANEL_LOG_KEYS = ("t", "true_uav", "true_ugv", "stage")
 
 
 def _scenario(params: dict[str, Any]):
+    from mrptree.modes import apply_changes
     from mrptree.scenario import load_scenario
 
     overrides: dict[str, Any] = {}
     if params.get("noise"):
         overrides["noise"] = {"profile": params["noise"]}
-    return load_scenario(params["scenario"], **overrides)
+    sc = load_scenario(params["scenario"], **overrides)
+    if params.get("position_error_m") is not None:
+        sc = noise_scenario(
+            sc, float(params["position_error_m"]), str(params.get("margins") or "fixed")
+        )
+    return apply_changes(sc, params.get("changes") or ())
 
 
 def mission_trial(params: dict[str, Any]) -> dict[str, Any]:
     """One mission (shared planner): the summary fields of :data:`MISSION_FIELDS`.
 
     params: scenario, seed, alpha (None: the scenario's), max_duration_s (None: the
-    scenario's), noise (None: the scenario's profile), budget (samples per cycle; None:
+    scenario's), noise (None: the scenario's profile), position_error_m and margins
+    (optional: the noise sweep's level and margins, :func:`noise_scenario`), changes
+    (optional: :data:`mrptree.modes.CHANGES` to apply), budget (samples per cycle; None:
     the scenario's), panels (None, "fig4", "fig5": also return the panel snapshots and
     trajectories as ``_artifacts``).
     """

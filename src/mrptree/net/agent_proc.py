@@ -708,7 +708,7 @@ class AgentProcess:
         if out.complete or out.stalled:
             rec["true_sub"] = b""
         else:
-            rec["true_sub"] = f64(self._drive(own_ref))
+            rec["true_sub"] = f64(self._drive(own_ref, bool(res.safety)))
         self.log.write(rec)
         self.last_rec = rec
         return "complete" if out.complete else "stalled" if out.stalled else None
@@ -780,7 +780,7 @@ class AgentProcess:
             agent.expand(o.realtime_chunk)
             done += o.realtime_chunk
 
-    def _drive(self, own_ref: np.ndarray) -> np.ndarray:
+    def _drive(self, own_ref: np.ndarray, hold: bool = False) -> np.ndarray:
         """Apply the own reference for one cycle; the own true state after each control step."""
         t0, nA0 = self.own_t0, self.team0.nA
         refA, refG = self.holdA.copy(), self.holdG.copy()
@@ -790,7 +790,7 @@ class AgentProcess:
             refG[t0 - nA0] = own_ref
         sub = np.empty((self.substeps, self.team0.nx(t0)))
         for s in range(self.substeps):
-            self.sim.run_cycle(refA, refG)
+            self.sim.run_cycle(refA, refG, hold=hold)
             sub[s] = self.sim.true_states()[t0]
         return sub
 

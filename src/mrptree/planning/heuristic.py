@@ -99,6 +99,19 @@ class GeodesicHeuristic(EuclideanHeuristic):
             dist = scipy.sparse.csgraph.dijkstra(g, directed=False, indices=src, min_only=True)
         self.dist = dist.reshape(nx, ny)
 
+    def connected_near(self, c: np.ndarray, radius_m: float) -> bool:
+        """Whether some grid cell within ``radius_m`` of the centre ``c`` has a free path
+        to the goal (False: the formation, with its planning margins, cannot reach the
+        goal from anywhere near ``c``)."""
+        x, y = float(c[0]), float(c[1])
+        if np.hypot(x - self.goal_c[0], y - self.goal_c[1]) <= self.goal_r:
+            return True
+        nx, ny = self.shape
+        xs = self.origin[0] + self.res * np.arange(nx)
+        ys = self.origin[1] + self.res * np.arange(ny)
+        near = np.hypot(xs[:, None] - x, ys[None, :] - y) <= radius_m
+        return bool(np.any(np.isfinite(self.dist[near])))
+
     def __call__(self, C: np.ndarray) -> np.ndarray:
         C = np.ascontiguousarray(np.atleast_2d(C), dtype=np.float64)
         out = np.empty(C.shape[0])

@@ -290,7 +290,7 @@ class MissionRunner:
             if outs[0].stalled:
                 end_reason = "stalled"
                 break
-            self.sim.run_cycle(*refs)
+            self.sim.run_cycle(*refs, hold=any(o.result.safety for o in outs))
             if progress is not None:
                 progress(tick + 1, T)
         wall = time.perf_counter() - t_wall

@@ -54,6 +54,10 @@ COMMON_KEY = 2**31
 """Robot key of the generator of the common-mode error (no robot has this id)."""
 WALK_MODELS = ("ou", "random-walk")
 
+PARK_RELEASE_M = 1e-6
+"""A parked car (:attr:`WorldSim.parked`) is released when its reference moves this far
+from the one it was parked with."""
+
 
 @njit(cache=True)
 def _observe(mA, pmA, puA, PA, obs, dA, dt):  # pragma: no cover - compiled
@@ -79,7 +83,7 @@ def _observe(mA, pmA, puA, PA, obs, dA, dt):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _substep(
-    xA, mA, refA, PA, KA, CA, GA, dA, puA, wind, xG, mG, refG, PG, CG, dt
+    xA, mA, refA, PA, KA, CA, GA, dA, puA, wind, xG, mG, refG, PG, CG, parkG, dt
 ):  # pragma: no cover
     u = np.empty(4)
     o = np.empty(12)
@@ -105,7 +109,12 @@ def _substep(
     wg = np.zeros(2)
     wsG = np.empty((5, 5))
     for i in range(xG.shape[0]):
-        car_control(mG[i], refG[i], PG[i], CG[i], ug)
+        if parkG[i]:
+            # parked (see WorldSim.parked): no traction, no steering, the car stays put
+            ug[0] = 0.0
+            ug[1] = 0.0
+        else:
+            car_control(mG[i], refG[i], PG[i], CG[i], ug)
         car_rk4(xG[i], ug, wg, PG[i], dt, og, wsG)
         xG[i] = og
 
@@ -284,6 +293,17 @@ class WorldSim:
                 for c in ctrlA
             ]
         ).reshape(nA, 2)
+        self.parked = self.xG[:, 2] == 0.0
+        """Each car's onboard park state: a car switched on at rest stays parked (no
+        traction, no steering) for as long as its reference stays the one it was parked
+        with (:data:`PARK_RELEASE_M`); the first reference that moves releases it for good,
+        except in the safety action (``hold``), which stops every robot: a parked car is
+        stopped already. A parked car does not servo on its position measurement: with
+        metres of position error, holding a fixed point by feedback makes a car follow its
+        measurement error, and two held cars drift into each other (issue 12). Without
+        noise a car held at its exact position gets zero input from the tracking law too,
+        so noise-free runs are unchanged."""
+        self._park_ref = np.full((team.nG, 2), np.nan)
         self.dA = np.zeros((nA, 3))
         """Each UAV's observer estimate of the external acceleration (m/s^2)."""
         self._puA = np.zeros((nA, 4))
@@ -420,11 +440,23 @@ class WorldSim:
     def true_states(self) -> list[np.ndarray]:
         return [x.copy() for x in self.xA] + [x.copy() for x in self.xG]
 
-    def run_cycle(self, refA: np.ndarray, refG: np.ndarray) -> None:
-        """Advance one planner cycle with references held; accumulates the metrics."""
+    def _update_park(self, refG: np.ndarray, hold: bool) -> None:
+        """Latch a parked car's first reference; release the car when a later one moves,
+        unless the team holds (``hold``: the safety action stops every robot, and a
+        parked car is stopped already)."""
+        for i in np.flatnonzero(self.parked):
+            if np.isnan(self._park_ref[i, 0]):
+                self._park_ref[i] = refG[i, :2]
+            elif not hold and np.hypot(*(refG[i, :2] - self._park_ref[i])) > PARK_RELEASE_M:
+                self.parked[i] = False
+
+    def run_cycle(self, refA: np.ndarray, refG: np.ndarray, hold: bool = False) -> None:
+        """Advance one planner cycle with references held; accumulates the metrics.
+        ``hold``: the references are the safety action's (parked cars stay parked)."""
         PA, KA, CA, PG, CG = self._pk
         refA = np.ascontiguousarray(refA, dtype=np.float64).reshape(self.team.nA, 4)
         refG = np.ascontiguousarray(refG, dtype=np.float64).reshape(self.team.nG, 3)
+        self._update_park(refG, hold)
         for _ in range(self.substeps):
             pmA = self.mA.copy()
             _substep(
@@ -443,6 +475,7 @@ class WorldSim:
                 refG,
                 PG,
                 CG,
+                self.parked,
                 self.dt,
             )
             self._filter()
