@@ -307,17 +307,42 @@ def test_quick_noise_sweep_writes_its_rows(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_formation_fit_reports_a_formation_inside_its_sized_pair_margin(sar1):
-    assert all(f["fits"] for f in Team(sar1).formation_fit())
-    bad = {f["group"]: f for f in Team(_sized(sar1, 0.5, 0.5)).formation_fit()}
-    g = bad["ground"]  # 4 UGVs on a 2 m circle: slots 2.83 m apart
-    assert not g["fits"]
+def test_formation_grows_to_fit_its_sized_pair_margin(sar1):
+    from mrptree.mission import plan_stages
+    from mrptree.team import FORMATION_FIT_SLACK_M
+
+    assert all(f["fits"] and not f["enlarged"] for f in Team(sar1).formation_fit())
+    team = Team(_sized(sar1, 0.5, 0.5))
+    g = {f["group"]: f for f in team.formation_fit()}["ground"]
+    # 4 UGVs on a 2 m circle: slots 2.83 m apart, inside the sized pair distance
     assert g["spacing_m"] == pytest.approx(2 * 2.0 * math.sin(math.pi / 4))
     z = sar1.planner.margin_z
     want = sar1.constraints.ugv_rho_m + sar1.constraints.pair_margin_m + z * math.sqrt(0.5)
-    assert g["needed_m"] == pytest.approx(want)
+    assert g["needed_m"] == pytest.approx(want) and g["spacing_m"] < want
+    # planned with the circle whose neighbours sit the slack beyond it
+    assert g["enlarged"] and g["fits"] and g["declared_radius_m"] == 2.0
+    assert 2 * g["radius_m"] * math.sin(math.pi / 4) == pytest.approx(want + FORMATION_FIT_SLACK_M)
+    rescue = plan_stages(team)[1]
+    bG = rescue.formation.bG
+    gaps = np.linalg.norm(bG[:, None] - bG[None], axis=-1)[np.triu_indices(4, 1)]
+    assert gaps.min() == pytest.approx(want + FORMATION_FIT_SLACK_M)
+    # the planner's kernels keep them apart by the sized distance there: no pair relaxed
+    _, pm = team.margins()
+    assert gaps.min() > sar1.constraints.ugv_rho_m + pm[1:, 1:].max()
+    # the fixed margins never change a formation; a declared circle too tight for them is
+    # reported, not enlarged
+    tight = sar1.model_copy(
+        update={
+            "groups": [
+                g_.model_copy(update={"radius_m": 1.0}) if g_.name == "ground" else g_
+                for g_ in sar1.groups
+            ]
+        }
+    )
+    f = {f["group"]: f for f in Team(tight).formation_fit()}["ground"]
+    assert not f["fits"] and not f["enlarged"] and f["radius_m"] == 1.0
     res = CliRunner().invoke(app, ["check", "sar_1uav_4ugv"])
-    assert res.exit_code == 0 and "warning" not in res.output
+    assert res.exit_code == 0 and "warning" not in res.output and "enlarged" not in res.output
 
 
 @pytest.mark.timeout(120)

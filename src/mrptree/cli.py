@@ -84,7 +84,14 @@ def check(
     from mrptree.team import Team
 
     for f in Team(sc).formation_fit():
-        if not f["fits"]:
+        if f["enlarged"]:
+            console.print(
+                f"note: group {f['group']!r}: formation circle enlarged from "
+                f"{f['declared_radius_m']:.2f} m to {f['radius_m']:.2f} m so that its slots keep "
+                f"their pair distance sized from position_sigma_m ({f['needed_m']:.2f} m)",
+                highlight=False,
+            )
+        elif not f["fits"]:
             console.print(
                 f"[yellow]warning:[/] group {f['group']!r}: formation slots {f['spacing_m']:.2f} m "
                 f"apart, but its pairs need {f['needed_m']:.2f} m (rho + pair margin, sized "

@@ -119,6 +119,29 @@ def _collided(c: dict[str, Any] | None) -> bool | None:
     return int(c.get("obstacle", 0)) > 0 or int(c.get("inter_robot", 0)) > 0
 
 
+def end_kind(r: dict[str, Any]) -> str:
+    """How a run ended, in a few words (from its ``failure_reason``)."""
+    if r.get("mission_complete"):
+        return "complete"
+    why = str(r.get("failure_reason") or r.get("end_reason") or "unknown")
+    if "no free path for formation" in why:
+        stage = why.split("of stage ", 1)[1].split(" ", 1)[0] if "of stage " in why else "?"
+        return f"no free path for the formation (stage {stage}), ended when the stage began"
+    if why.startswith("stalled"):
+        return "stalled (no progress for the stall time)"
+    if why.startswith("timeout"):
+        return "timeout"
+    return why.split(":", 1)[0]
+
+
+def _ends(rs: list[dict[str, Any]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in rs:
+        k = end_kind(r)
+        out[k] = out.get(k, 0) + 1
+    return out
+
+
 def noise_cells(out: Path, trials: list[Trial]) -> dict[tuple[float, str, float], dict[str, Any]]:
     """Per (level, margins, alpha): counts, rates and means over the finished runs."""
     rows = done_rows(out, trials)
@@ -154,6 +177,7 @@ def noise_cells(out: Path, trials: list[Trial]) -> dict[tuple[float, str, float]
             "pred": mean_std([r["mean_prediction_error_m"] for r in rs]),
             "pred_true": mean_std([r["mean_prediction_error_true_m"] for r in rs]),
             "min_sep": min(seps) if seps else None,
+            "ends": _ends(rs),
         }
     return cells
 
@@ -166,8 +190,21 @@ def _fit_lines(sc: Any, level: float, z: float) -> list[str]:
     from mrptree.team import Team
 
     team = Team(noise_scenario(sc, level, "sized", z))
-    bad = [f for f in team.formation_fit() if not f["fits"]]
-    if not bad:
+    fits = team.formation_fit()
+    bad = [f for f in fits if not f["fits"]]
+    grown = [f for f in fits if f["enlarged"]]
+    if grown:
+        line = (
+            "Sized margins: "
+            + "; ".join(
+                f"group `{f['group']}`'s circle enlarged from {f['declared_radius_m']:.2f} m to "
+                f"{f['radius_m']:.2f} m (its slots keep the sized pair distance, "
+                f"{f['needed_m']:.2f} m)"
+                for f in grown
+            )
+            + "."
+        )
+    elif not bad:
         line = "Sized margins: every formation keeps its slots apart by its sized pair distance."
     else:
         txt = "; ".join(
@@ -306,6 +343,14 @@ def analyse_noise(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any])
                     ]
                 )
         lines += [f"## L = {L:g} m", "", _table(hdr, rows), ""]
+        for margins in NOISE_MARGINS:
+            for alpha in alphas:
+                c = cells.get((L, margins, alpha))
+                if c is None or not c["ends"]:
+                    continue
+                ends = "; ".join(f"{k} {v}" for k, v in sorted(c["ends"].items()))
+                lines.append(f"- {margins} margins, alpha {alpha:g}: {ends}.")
+        lines += [""]
         lines += _fit_lines(sc, L, meta["z"])
     lines += [f"Machine: {_machine()}.", _errors_md(errs)]
     res.report.write_text("\n".join(lines) + "\n", encoding="utf-8")

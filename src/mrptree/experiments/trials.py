@@ -31,6 +31,8 @@ MISSION_FIELDS = (
     "mean_cycle_ms",
     "max_cycle_ms",
     "wall_time_s",
+    "end_reason",
+    "failure_reason",
 )
 PANEL_LOG_KEYS = ("t", "true_uav", "true_ugv", "stage")
 
@@ -148,7 +150,6 @@ def noise_trial(params: dict[str, Any]) -> dict[str, Any]:
     out["position_error_m"] = level
     out["margins"] = margins
     out["margin_z"] = float(sc.planner.margin_z)
-    out["end_reason"] = s["end_reason"]
     out["min_separation_uav_m"] = s["min_separation_uav_m"]
     out["min_separation_ugv_m"] = s["min_separation_ugv_m"]
     out["max_duration_s"] = runner.max_ticks * runner.cycle_s
