@@ -82,6 +82,29 @@ def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray,
     return E[:n, :n], E[:n, n:]
 
 
+PORTABLE_DIGITS = 9
+"""Significant digits the LQR gain and the disturbance gain are rounded to."""
+
+
+def portable(M: np.ndarray, digits: int = PORTABLE_DIGITS) -> np.ndarray:
+    """``M`` rounded to ``digits`` significant digits, with the entries below
+    ``10**-digits`` of its largest set to exactly 0.
+
+    The gains come from LAPACK (``solve_discrete_are``, ``expm``, ``solve``), whose
+    OpenBLAS kernels are chosen per CPU: the same code gives gains that differ by about
+    1e-13 relative (structural zeros come out as +-1e-14) on two machines, or under two
+    ``OPENBLAS_CORETYPE`` values on one. Every agent propagates the whole team with these
+    gains, so robots on different computers would grow different trees from the first
+    tick. Rounded, every machine holds the same numbers (unless a gain falls within
+    1e-13 of a rounding boundary)."""
+    M = np.asarray(M, dtype=np.float64)
+    big = float(np.max(np.abs(M))) if M.size else 0.0
+    out = np.array(
+        [0.0 if abs(v) < big * 10.0**-digits else float(f"{v:.{digits}g}") for v in M.ravel()]
+    )
+    return out.reshape(M.shape)
+
+
 @lru_cache(maxsize=64)
 def _lqr_gain_cached(params: QuadrotorParams, cparams: QuadrotorControllerParams, dt: float):
     A, B = linearize_hover(params)
@@ -97,7 +120,7 @@ def _lqr_gain_cached(params: QuadrotorParams, cparams: QuadrotorControllerParams
     )
     R = np.diag([c.thrust_input_weight] + [c.torque_input_weight] * 3)
     S = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-    K = np.linalg.solve(R + Bd.T @ S @ Bd, Bd.T @ S @ Ad)
+    K = portable(np.linalg.solve(R + Bd.T @ S @ Bd, Bd.T @ S @ Ad))
     K.setflags(write=False)
     return K
 
@@ -118,7 +141,7 @@ def _disturbance_gain_cached(
     M = np.eye(NX) - Ad + Bd @ K
     Ms = np.linalg.solve(M, Bd @ K @ P)[0:3]
     Md = np.linalg.solve(M, Ed)[0:3]
-    G = -np.linalg.solve(Ms, Md)
+    G = portable(-np.linalg.solve(Ms, Md))
     G.setflags(write=False)
     return G
 
