@@ -5,8 +5,11 @@ and the hashes to the last bit. These tests hard-code values produced by the cur
 code, so that a numpy / numba / libm (or compiler flag) change that alters a single bit
 of them fails here instead of as a fingerprint mismatch between robots in the field.
 
-How the values were produced (2026-12-15, branch ``tests`` at 31efe64, numpy/numba of
-/work/main/.venv): the snippets in each test, printing ``repr(float(v))`` of every
+How the values were produced (S(k): 2026-12-15, branch ``tests`` at 31efe64; the run's
+fingerprints: 2026-12-17, after the LQR and disturbance gains were made portable across
+BLAS kernels (``mrptree.control.quadrotor.portable``; before, the history differed between
+an Intel AVX-512 and an AMD AVX2 machine from tick 0), numpy 2.4.6, numba 0.68.1, on an AMD
+EPYC): the snippets in each test, printing ``repr(float(v))`` of every
 coordinate (S(k)) and ``agent.fp_history`` / ``summary.tree_fingerprint`` (runs). If
 one changes *on purpose* (a new sampler, a new hash, a new planner rule), regenerate the
 values with the same snippets and say so in the commit; if it changes without a reason,
@@ -84,16 +87,16 @@ GOLDEN_RAW = {
 # 80 cycles with the scenario's default noise; fp_history[t] for t = 0, 10, ..., 70 and
 # the final summary.tree_fingerprint (the same for "shared" and "per-robot").
 GOLDEN_FP_EVERY_10 = {
-    0: 16340060246883166819,
-    10: 17691666997407639357,
-    20: 13434684054944244671,
-    30: 7822326134040660207,
-    40: 551086883526620563,
-    50: 6634893075338333133,
-    60: 12510702484482248603,
-    70: 12702739051965928021,
+    0: 1351562970789101629,
+    10: 5591696494860999401,
+    20: 14698414394251387854,
+    30: 9044743161629804626,
+    40: 17717378182342775210,
+    50: 260783398208427676,
+    60: 8592227035860021395,
+    70: 15184080668339805622,
 }
-GOLDEN_FINAL_FP = "cb8ff439310f2999"
+GOLDEN_FINAL_FP = "4a9d5b726222f0fb"
 GOLDEN_CYCLES = 80
 
 
@@ -198,3 +201,31 @@ def test_per_robot_agents_have_the_shared_history(short_runs):
     assert len(shared) == 1 and len(per) == 5
     for agent in per:
         assert agent.fp_history == shared[0].fp_history  # every tick, not only every 10th
+
+
+_FP_SCRIPT = """
+from mrptree.scenario import load_scenario
+from mrptree.sim.run import MissionRunner
+r = MissionRunner(load_scenario("sar_1uav_4ugv"), planners="shared", max_duration_s=3)
+r.run()
+print(r.agents[0].fp_history[29])
+"""
+
+
+@pytest.mark.timeout(600)
+def test_fingerprints_do_not_depend_on_the_blas_kernel(tmp_path):
+    """OpenBLAS picks its kernels per CPU; the gains computed with LAPACK then differ in
+    the last bits (and robots on two computers would grow different trees). Forcing two
+    other kernel sets on this machine must give the same history bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    out = []
+    for core in ("", "Prescott", "Sandybridge"):
+        env = dict(os.environ, OPENBLAS_CORETYPE=core, NUMBA_CACHE_DIR=str(tmp_path / "nc"))
+        r = subprocess.run(
+            [sys.executable, "-c", _FP_SCRIPT], env=env, capture_output=True, text=True, check=True
+        )
+        out.append(r.stdout.strip().splitlines()[-1])
+    assert len(set(out)) == 1, out
