@@ -1043,6 +1043,11 @@ def analyse_correction(
     title = (
         f"{sc.name} ({team}): {nums['pairs']}/{meta['pairs']} pairs, seeds {meta['seed0']}.., "
         f"alpha {CORRECTION_ALPHA} vs 0, limit {meta['cap_s']:g} s, noise {meta['noise']}"
+        + (
+            ""
+            if meta.get("level") is None
+            else f", position error L = {meta['level']:g} m, {meta['margins']} margins"
+        )
     )
     fig, axes = _subplots(1, 2, figsize=(11, 4.2))
     _hist(
@@ -1216,11 +1221,19 @@ def _correction_discussion(nums: dict[str, Any], meta: dict[str, Any], sc: Any) 
         "time limit as a completion time."
     )
     noise = sc.noise.resolved()
+    if meta.get("level") is None:
+        walk = f"position walk {noise['position_walk_std_m']} m"
+    else:
+        walk = (
+            f"position walk (`ou`) of stationary std L = {meta['level']:g} m per axis, velocity "
+            f"walk L/10, {meta['margins']} margins (every robot declares `position_sigma_m` = L "
+            "when sized), the level picked from the noise sweep"
+        )
     out.append(
-        f"- Noise profile `{meta['noise']}` (position walk {noise['position_walk_std_m']} m, "
-        f"wind {list(noise['wind_m_s'])} m/s); the paper's walk is about 5 m (`--noise "
-        "paper`). The benefit of h depends on how far the robots drift from the plan, so "
-        "on the noise, the wind, the controller gains and the models, which are ours."
+        f"- Noise profile `{meta['noise']}` ({walk}, wind {list(noise['wind_m_s'])} m/s); the "
+        "paper's walk is about 5 m (`--noise paper`). The benefit of h depends on how far the "
+        "robots drift from the plan, so on the noise, the wind, the controller gains and the "
+        "models, which are ours."
     )
     return out
 
