@@ -223,7 +223,8 @@ def test_fingerprints_do_not_depend_on_the_blas_kernel(tmp_path):
 
     out = []
     for core in ("", "Prescott", "Sandybridge"):
-        env = dict(os.environ, OPENBLAS_CORETYPE=core, NUMBA_CACHE_DIR=str(tmp_path / "nc"))
+        cache = os.environ.get("NUMBA_CACHE_DIR", str(tmp_path / "nc"))
+        env = dict(os.environ, OPENBLAS_CORETYPE=core, NUMBA_CACHE_DIR=cache)
         r = subprocess.run(
             [sys.executable, "-c", _FP_SCRIPT], env=env, capture_output=True, text=True, check=True
         )

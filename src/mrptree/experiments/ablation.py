@@ -135,6 +135,17 @@ def ablation_cells(out: Path, trials: list[Trial]) -> dict[str, dict[str, Any]]:
                 [base[s]["completion_time_s"] for s in both],
             ),
             "times": [r["completion_time_s"] for r in rs if r["mission_complete"]],
+            "bad": [
+                {
+                    "seed": s,
+                    "complete": bool(r["mission_complete"]),
+                    "collisions": r["collisions"],
+                    "min_separation_m": r.get("min_separation_m"),
+                    "failure_reason": r.get("failure_reason"),
+                }
+                for s, r in sorted(runs.items())
+                if not r["mission_complete"] or not _clean(r)
+            ],
         }
     return cells
 
@@ -192,6 +203,25 @@ def ablation_table(cells: dict[str, dict[str, Any]]) -> str:
     )
 
 
+def _bad_lines(cells: dict[str, dict[str, Any]]) -> list[str]:
+    """Every run that did not complete or was not clean, with why."""
+    out = []
+    for name, _, _ in configurations():
+        for b in cells.get(name, {}).get("bad", []):
+            c = b["collisions"]
+            what = [] if b["complete"] else ["not complete"]
+            if int(c["obstacle"]) or int(c["inter_robot"]):
+                what.append(
+                    f"{c['obstacle']} obstacle-contact and {c['inter_robot']} G-violation steps "
+                    f"(min separation {b['min_separation_m']} m)"
+                )
+            why = f": {b['failure_reason']}" if b["failure_reason"] else ""
+            out.append(f"- `{name}`, seed {b['seed']}: {'; '.join(what)}{why}")
+    if not out:
+        return []
+    return ["Runs that did not complete or were not clean:", "", *out, ""]
+
+
 def analyse_ablation(out: Path, sc: Any, trials: list[Trial], meta: dict[str, Any]) -> StudyResult:
     cells = ablation_cells(out, trials)
     errs = open_errors(out, trials)
@@ -234,6 +264,7 @@ def analyse_ablation(out: Path, sc: Any, trials: list[Trial], meta: dict[str, An
         "",
         ablation_table(cells),
         "",
+        *_bad_lines(cells),
         "The floors of relaxed constraints, the lazy check's carry, the arrival phase, the "
         "local-minimum rule and the UAVs' disturbance observer stay on in every row: they "
         "keep the true states safe and the paper has no counterpart to fall back to.",
