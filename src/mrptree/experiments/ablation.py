@@ -17,7 +17,7 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
-from mrptree.experiments.engine import Trial, done_rows, open_errors, run_trials
+from mrptree.experiments.engine import Trial, done_rows, open_errors
 from mrptree.experiments.stats import bootstrap_mean_ci, mean_std, proportion_ci, wilcoxon_p
 from mrptree.experiments.studies import (
     StudyOptions,
@@ -28,6 +28,7 @@ from mrptree.experiments.studies import (
     _subplots,
     _table,
     fmt_ms,
+    run_plain,
 )
 
 ABLATION_TRIALS = 20
@@ -79,11 +80,7 @@ def ablation_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, Any
 
 
 def run_ablation(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
-    sc, trials, meta = ablation_trials(opts)
-    stats = run_trials("ablation", trials, out, executor)
-    res = analyse_ablation(out, sc, trials, meta)
-    res.stats = stats
-    return res
+    return run_plain("ablation", ablation_trials, analyse_ablation, opts, out, executor)
 
 
 def _clean(r: dict[str, Any]) -> bool:

@@ -18,7 +18,7 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
-from mrptree.experiments.engine import Trial, done_rows, open_errors, run_trials
+from mrptree.experiments.engine import Trial, done_rows, open_errors
 from mrptree.experiments.stats import mean_std, proportion_ci
 from mrptree.experiments.studies import (
     StudyOptions,
@@ -30,6 +30,7 @@ from mrptree.experiments.studies import (
     _table,
     fmt,
     fmt_ms,
+    run_plain,
 )
 
 NOISE_LEVELS = (0.05, 0.25, 0.5, 1.0, 2.0, 5.0)
@@ -90,11 +91,7 @@ def noise_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, Any]]:
 
 
 def run_noise(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
-    sc, trials, meta = noise_trials(opts)
-    stats = run_trials("noise", trials, out, executor)
-    res = analyse_noise(out, sc, trials, meta)
-    res.stats = stats
-    return res
+    return run_plain("noise", noise_trials, analyse_noise, opts, out, executor)
 
 
 def rate_ci(k: int, n: int) -> tuple[float, float, float]:

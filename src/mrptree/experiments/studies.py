@@ -13,6 +13,7 @@ import json
 import math
 import os
 import platform
+from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -893,12 +894,32 @@ def correction_trials(opts: StudyOptions) -> tuple[Any, list[Trial], dict[str, A
     return sc, trials, meta
 
 
-def run_correction(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
-    sc, trials, meta = correction_trials(opts)
-    stats = run_trials("correction", trials, out, executor)
-    res = analyse_correction(out, sc, trials, meta, opts)
+def run_plain(
+    name: str,
+    make: Callable[[StudyOptions], tuple[Any, list[Trial], dict[str, Any]]],
+    analyse: Callable[[Path, Any, list[Trial], dict[str, Any]], StudyResult],
+    opts: StudyOptions,
+    out: Path,
+    executor: Executor,
+) -> StudyResult:
+    """A study that is its trials then its report: ``make`` the trials, run them (resuming),
+    ``analyse`` the rows."""
+    sc, trials, meta = make(opts)
+    stats = run_trials(name, trials, out, executor)
+    res = analyse(out, sc, trials, meta)
     res.stats = stats
     return res
+
+
+def run_correction(opts: StudyOptions, out: Path, executor: Executor) -> StudyResult:
+    return run_plain(
+        "correction",
+        correction_trials,
+        lambda o, sc, t, m: analyse_correction(o, sc, t, m, opts),
+        opts,
+        out,
+        executor,
+    )
 
 
 def correction_pairs(out: Path, trials: list[Trial]) -> list[dict[str, Any]]:
