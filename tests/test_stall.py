@@ -158,8 +158,13 @@ def test_stall_settings_are_validated() -> None:
 
 # -- whole runs ------------------------------------------------------------------------------
 @pytest.mark.timeout(300)
-def test_walled_in_team_stalls_and_the_run_says_why(tmp_path: Path) -> None:
+@pytest.mark.parametrize("heuristic", ["euclidean", "geodesic"])
+def test_walled_in_team_stalls_and_the_run_says_why(tmp_path: Path, heuristic: str) -> None:
+    """Euclidean cost-to-go: nothing tells the planner there is no way out, the stall timer
+    ends the run ``stall_s`` after the last progress. Geodesic: the field has no free path
+    for the formation from where the rescue stage begins, so the run ends at once."""
     sc = walled_in(stall_s=10.0, max_duration_s=120.0)
+    sc = sc.model_copy(update={"planner": sc.planner.model_copy(update={"heuristic": heuristic})})
     scen = write_json(sc, tmp_path / "walled_in.json")
     out = tmp_path / "run"
     res = CliRunner().invoke(
@@ -170,9 +175,16 @@ def test_walled_in_team_stalls_and_the_run_says_why(tmp_path: Path) -> None:
     assert s["mission_complete"] is False and s["completion_time_s"] is None
     assert s["end_reason"] == "stalled"
     reason = s["failure_reason"]
-    assert reason.startswith("stalled: no progress toward stage 'rescue' goal for 10.0 s")
     t_end = (s["cycles"] - 1) * sc.timing.cycle_s
-    assert 10.0 <= t_end <= 10.0 + 5.0, reason
+    if heuristic == "euclidean":
+        assert reason.startswith("stalled: no progress toward stage 'rescue' goal for 10.0 s")
+        assert 10.0 <= t_end <= 10.0 + 5.0, reason
+    else:
+        assert reason.startswith(
+            "stalled: no free path for formation 'air+ground' of stage 'rescue' from where "
+            "the stage begins"
+        )
+        assert t_end == 0.0, reason
     assert f"stopped at t={t_end:.1f} s" in reason
     assert s["collisions"] == {"obstacle": 0, "inter_robot": 0}
     line = " ".join(res.output.split())  # the console may wrap
