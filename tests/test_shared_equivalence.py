@@ -89,11 +89,12 @@ def test_whole_mission_with_stage_switch_safety_resets_and_unequal_budgets(sar1)
 @pytest.mark.slow
 @pytest.mark.timeout(1500)
 def test_shortened_24_robot_mission_is_the_same_both_ways():
-    sc = load_scenario("sar_8uav_16ugv")
-    # 54 s: the stage switch (28.0 s) and the first safety actions (53.1-53.2 s)
-    shared = MissionRunner(sc, planners="shared", max_duration_s=54.0)
+    # seed 3, 33 s: safety actions and tree resets in the search stage (from 11.0 s), the
+    # stage switch (30.6 s) and the start of the rescue with all 24 robots in the tree
+    sc = load_scenario("sar_8uav_16ugv").model_copy(update={"seed": 3})
+    shared = MissionRunner(sc, planners="shared", max_duration_s=33.0)
     rs = shared.run()
-    per = MissionRunner(sc, planners="per-robot", max_duration_s=54.0)
+    per = MissionRunner(sc, planners="per-robot", max_duration_s=33.0)
     rp = per.run()
     assert np.any(np.diff(rs.log["stage"]) != 0)
     assert rs.log["safety"].sum() >= 1
