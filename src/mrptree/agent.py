@@ -434,9 +434,7 @@ class Agent:
         if base.connected_near(c, r):
             return None
         groups = "+".join(st.stage.groups)
-        sized = (
-            " (sized from position_sigma_m)" if bool(np.any(self.team.position_sigmas > 0)) else ""
-        )
+        sized = " (sized from position_sigma_m)" if self.team.margins_sized else ""
         return (
             f"no free path for formation {groups!r} of stage {st.stage.name!r} from where the "
             f"stage begins, centre ({c[0]:.1f}, {c[1]:.1f}): nowhere within {r:.1f} m of it "

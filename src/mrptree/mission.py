@@ -192,13 +192,14 @@ def fit_slots(
             off = pg - pg.mean(axis=0)
             rho = team.scenario.constraints.ugv_rho_m
             wide = float(np.max(np.linalg.norm(off, axis=1)))
-            _, pm = team.margins()
-            ig = np.asarray(st.activeG, dtype=np.int64)
-            iu = np.triu_indices(f.nG, 1)
-            gap = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)[iu]
             # (checked with sized margins only: fixed-margin runs keep their behaviour)
-            sized = team.scenario.planner.margin_z > 0 and bool(np.any(team.position_sigmas > 0))
-            keeps = not sized or bool(np.all(gap >= rho + pm[np.ix_(ig, ig)][iu]))
+            keeps = True
+            if team.margins_sized:
+                _, pm = team.margins()
+                ig = np.asarray(st.activeG, dtype=np.int64)
+                iu = np.triu_indices(f.nG, 1)
+                gap = np.linalg.norm(pg[:, None, :] - pg[None, :, :], axis=-1)[iu]
+                keeps = bool(np.all(gap >= rho + pm[np.ix_(ig, ig)][iu]))
             if wide <= f.radius + rho and keeps:
                 # compact enough to pass where the declared one does: keep it
                 fitted = replace(

@@ -112,6 +112,14 @@ class Team:
         ``position_sigma_m``; the same numbers in every agent)."""
         return np.array([self.scenario.position_sigma(i) for i in self.order], dtype=np.float64)
 
+    @cached_property
+    def margins_sized(self) -> bool:
+        """Whether the declared sigmas size any margin (``planner.margin_z`` > 0 and some
+        robot declares ``position_sigma_m`` > 0)."""
+        return float(self.scenario.planner.margin_z) > 0.0 and bool(
+            np.any(self.position_sigmas > 0.0)
+        )
+
     def margins(
         self, sigmas: np.ndarray | None = None, margin: float | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
