@@ -106,3 +106,26 @@ def test_public_methods(sar1_quiet):
     assert path[-1] == a.tree.best_node(w)
     a.remove_robots([], {}, 1, k_team=k - 10)
     assert a.k == k - 10
+
+
+@pytest.mark.parametrize("removed", [[1, 2, 3, 4], [0], [0, 1, 2]])
+def test_removing_every_robot_of_a_group_leaves_a_team_that_plans(sar1_quiet, removed):
+    """A realtime run whose team removed all four cars crashed (``max()`` of no cars' turning
+    radii while the stages were re-planned). Every car (or the UAV, or the UAV and two cars)
+    removed in the rescue stage: the survivors re-plan the stages, keep the rescue stage
+    (the search stage has no robot left when the UAV is gone) and plan for exactly the
+    survivors."""
+    team = Team(sar1_quiet)
+    a = Agent(team, 0 if 0 not in removed else 3)
+    x = [np.array(v, dtype=np.float64) for v in a._x0]
+    a.agreed_reset(x, 0, 3, a.k, 1)
+    states = {team.order[t]: x[t] for t in range(team.n) if team.order[t] not in removed}
+    a.remove_robots(removed, states, 3)
+    assert sorted(a.ids) == sorted(states)
+    for tick in range(3, 6):
+        r = a.cycle(tick, [states[i] for i in a.ids], [a.k] * (len(a.ids) - 1))
+    assert a.stage_index == 1
+    survivors = [sar1_quiet.robots[i] for i in a.ids]
+    assert r.refA.shape[0] == sum(s.type == "uav" for s in survivors)
+    assert r.refG.shape[0] == sum(s.type == "ugv" for s in survivors)
+    assert np.all(np.isfinite(r.refA)) and np.all(np.isfinite(r.refG))

@@ -509,11 +509,16 @@ class Agent:
         lazy check, the safety action and its reset, an agreed resync into the last stage),
         so that a realtime loop never stops to compile one: a first call compiles (seconds
         with an empty numba cache) or loads it from the cache, which blocked a 10 Hz loop for
-        4-5 s at the first agreed reset and made the team remove robots that were alive."""
-        import copy
+        4-5 s at the first agreed reset and made the team remove robots that were alive.
 
-        a = copy.deepcopy(self)
-        a.events = []
+        The copy is a new agent on the *same* team, not a deep copy: numba compiles one
+        variant per argument type, and read-only arrays (the world's boxes, the gains, the
+        model parameters) are another type than the writable ones a deep copy makes of
+        them; warmed on a deep copy, the lazy check and the correction's free-space test
+        compiled in the loop at the first path of the rescue stage (8 s with an empty
+        cache: every robot of the team removed by the others)."""
+        a = Agent(self.team, self.robot, budget=self.budget, alpha=self.alpha, seed=self.seed)
+        a.reset_samples = self.reset_samples
         x = [np.array(v, dtype=np.float64) for v in a._x0]
         tick = int(a.tree.tick[a.tree.root])
         a.cycle(tick, list(x), [a.k])

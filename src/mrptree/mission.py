@@ -86,6 +86,8 @@ def plan_stages(team: Team) -> list[StagePlan]:
                 uav_groups.append((len(members), radius, g.phase_rad, g.altitude_m, yaw))
             else:
                 ugv_groups.append((len(members), radius, g.phase_rad))
+                if not members:  # every car of the group has been removed from the team
+                    continue
                 if g.turn_radius_m is not None:
                     r_turn = g.turn_radius_m
                 else:

@@ -581,6 +581,7 @@ class AgentProcess:
             agent.set_budget(0)  # expanded by wall time after each cycle
         if self.opts.realtime:
             agent.warm_up()  # compile every kernel now, not in the 10 Hz loop
+            WorldSim.warm_up(team, sc.noise.resolved(), sc.seed)
         self._sim = WorldSim(team, sc.noise.resolved(), sc.seed)
         self.substeps = int(self.sim.substeps)
         self.sim.substeps = 1  # stepped one control step at a time to log every own true state

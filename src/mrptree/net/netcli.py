@@ -245,6 +245,7 @@ def _run_agent(
     delay_ms: float,
     fault_seed: int | None,
 ) -> None:
+    from mrptree.errors import ConfigurationError, ScenarioError
     from mrptree.net.agent_proc import fault_seed_for, make_transport, run_agent
 
     seed_eff = sc.seed if opts.seed is None else opts.seed
@@ -272,7 +273,7 @@ def _run_agent(
             key=key,
             install_signal_handlers=True,
         )
-    except ValueError as e:
+    except (ScenarioError, ConfigurationError) as e:  # bad input; anything else is a bug
         _err(str(e))
         raise typer.Exit(2) from None
     typer.echo(
