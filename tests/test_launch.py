@@ -460,6 +460,28 @@ def test_agent_options_reach_the_agent_command_unchanged(monkeypatch, tmp_path: 
     assert r.exit_code == 2 and "realtime_chunk" in r.output
 
 
+def _realtime_timeline(out: Path, n: int) -> str:
+    """Per robot: how it ended, its worst lag behind its tick's slot on the wall clock, its
+    longest cycle and its events (what a failure of a realtime test needs to be understood
+    without the logs, which the temporary directory does not keep)."""
+    lines = []
+    for r in range(n):
+        log = read_agent_log(out / f"robot{r}")
+        ticks = [t for t in log["ticks"] if t.get("slot_wall") is not None]
+        end = log["end"] or {}
+        lag = max(ticks, key=lambda t: t["wall"] - t["slot_wall"], default=None)
+        worst = (
+            "" if lag is None else f"{lag['wall'] - lag['slot_wall']:.2f} s at tick {lag['tick']}"
+        )
+        cyc = max((t["cycle_ms"] for t in ticks), default=0.0)
+        ev = "; ".join(f"{e['tick']}: {e['text']}" for e in log["events"])
+        lines.append(
+            f"robot {r}: {end.get('reason')} at tick {end.get('last_tick')}, worst lag {worst},"
+            f" longest cycle {cyc:.0f} ms, events: {ev}"
+        )
+    return "\n".join(lines)
+
+
 @pytest.mark.network
 @needs_zenoh
 @pytest.mark.timeout(300)
@@ -479,10 +501,11 @@ def test_realtime_launch_with_20_percent_loss_across_a_stage_switch(tmp_path: Pa
         options=launch_options(5, lockstep=False, max_duration_s=12.0),
     )
     assert s.launch is not None and s.launch.mode == "realtime"
-    assert set(s.launch.exit_codes.values()) == {0}
+    why = _realtime_timeline(tmp_path, 5)
+    assert set(s.launch.exit_codes.values()) == {0}, why
     assert s.network.messages_dropped > 50
     assert s.collisions.obstacle == 0 and s.collisions.inter_robot == 0
-    assert s.launch.dead == [] and s.launch.false_removals == 0
+    assert s.launch.dead == [] and s.launch.false_removals == 0, why
     # the stage switch happened, and every robot saw it at the same tick
     switch = {
         int(read_agent_log(tmp_path / f"robot{r}")["end"]["stage_reached"]["0"]) for r in range(5)
