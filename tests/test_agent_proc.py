@@ -62,6 +62,30 @@ class DeadAfter:
         self.inner.close()
 
 
+class MissesFrom:
+    """Transport wrapper on a receiver: every message of ``sender`` from tick ``n`` on is lost
+    on the way to this robot (a sender killed between its sends to the team's robots)."""
+
+    def __init__(self, inner, sender: int, n: int, key: bytes, team_id: str, sizes) -> None:
+        self.inner, self.sender, self.n = inner, sender, n
+        self.key, self.team_id, self.sizes = key, team_id, sizes
+        self.robot_id = inner.robot_id
+
+    def publish(self, payload: bytes) -> None:
+        self.inner.publish(payload)
+
+    def receive(self) -> list[bytes]:
+        out = []
+        for raw in self.inner.receive():
+            m = decode(raw, self.key, team_id=self.team_id, state_sizes=self.sizes)
+            if not (m.robot_id == self.sender and m.tick >= self.n):
+                out.append(raw)
+        return out
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 class WrongFingerprintAt:
     """Transport wrapper: the state message of tick ``n`` carries a wrong fingerprint."""
 
@@ -237,6 +261,46 @@ def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Pat
     assert summary.launch is not None
     (d,) = summary.launch.dead
     assert d["robot"] == silent_robot and d["agreed"] and d["removed_at_tick"] == last + D + 1
+
+
+def test_a_last_message_only_some_survivors_got_leaves_the_trees_equal(tmp_path: Path) -> None:
+    """A robot killed while sending its state of tick ``last`` (robot 0 gets it, robot 1 does
+    not). Both remove it at the same tick (robot 1 learns from robot 0 that it was heard at
+    ``last``) and reset from the same k: the least k of the survivors. Before, the removed
+    robot's own last k was counted, which robot 0 had from tick ``last`` and robot 1 from
+    ``last - 1``: the trees differed from the removal on until a resync (CI saw 6 such ticks
+    in the 5-process kill test). Here the tick-``last`` state itself (used by robot 0,
+    predicted by robot 1) changes nothing the tree keeps, so the trees never differ."""
+    scen = small_team(["uav0", "ugv0", "ugv1"], tmp_path / "three.json")
+    silent_robot, last = 2, 8
+
+    def wrap(rid, tr, sc, team):
+        ids = (KEY, sc.name[:32], team.state_sizes)
+        if rid == silent_robot:
+            return DeadAfter(tr, last, *ids)
+        if rid == 1:
+            return MissesFrom(tr, silent_robot, last, *ids)
+        return tr
+
+    outc = run_team_threads(
+        scen, tmp_path, wrap=wrap, max_duration_s=3.0, peer_timeout_s=0.15, dead_after_s=0.5
+    )
+    D = 5
+    assert outc[0].dead == outc[1].dead == {silent_robot: last + D + 1}
+    logs = {rid: read_agent_log(tmp_path / f"robot{rid}") for rid in (0, 1)}
+    got = {
+        rid: [r["tick"] for r in L["ticks"] if silent_robot in r["received"]]
+        for rid, L in logs.items()
+    }
+    assert got[0][-1] == last and got[1][-1] == last - 1
+    fps = [[r["fp"] for r in logs[rid]["ticks"]] for rid in (0, 1)]
+    assert len(fps[0]) > last + D + 5 and fps[0] == fps[1]
+    assert all(logs[rid]["end"]["resyncs"] == 0 for rid in (0, 1))
+    summary, _, _ = merge_logs(tmp_path, load_scenario(scen))
+    assert summary.network.agents_agree  # (the silent robot, alive, plans on alone)
+    assert summary.launch is not None
+    (d,) = summary.launch.dead
+    assert d["agreed"] and d["removed_at_tick"] == last + D + 1
 
 
 def test_fingerprint_mismatch_is_detected_and_recovered(tmp_path: Path) -> None:

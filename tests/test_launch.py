@@ -248,7 +248,26 @@ def test_killed_ugv_is_detected_and_the_others_go_on(tmp_path: Path, sar) -> Non
         )
         assert victim not in L["ticks"][-1]["ids"]
     assert s.launch.per_robot[str(victim)]["killed"]
-    assert s.network.fingerprint_disagreement_ticks == 0 and s.network.agents_agree
+    # The kill is a SIGKILL at the tick-300 message, which may land between Zenoh's sends to
+    # the survivors: a last state that only some of them received, used by those and
+    # predicted by the others, makes the trees differ from that tick on (no protocol can
+    # agree on a message some never got). Then, and only then, may the trees differ, from
+    # that tick, until one agreed resync brings them together; otherwise never.
+    surv = [r for r in range(5) if r != victim]
+    logs = {r: read_agent_log(tmp_path / f"robot{r}")["ticks"] for r in surv}
+    got = {r: {t["tick"] for t in logs[r] if victim in t["received"]} for r in surv}
+    partial = sorted(t for t in set().union(*got.values()) if any(t not in g for g in got.values()))
+    fps: dict[int, set[int]] = {}
+    for r in surv:
+        for t in logs[r]:
+            fps.setdefault(t["tick"], set()).add(t["fp"])
+    differ = sorted(t for t, f in fps.items() if len(f) > 1)
+    if partial:
+        assert differ == [] or differ[0] >= partial[0], (partial, differ)
+        assert s.network.resyncs_incomplete == 0 and len(fps[339]) == 1
+    else:
+        assert differ == [] and s.network.fingerprint_disagreement_ticks == 0, differ
+    assert s.network.agents_agree
     log, _ = load_run(tmp_path / "run.npz")
     t_v = Team(sar).team_index(victim)
     assert not log["alive"][d["removed_at_tick"] :, t_v].any()

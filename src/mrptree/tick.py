@@ -475,9 +475,13 @@ class TickCore:
     ) -> None:
         """Apply the agreed removal of ``dead`` at ``tick`` (survivors' states of ``tick``).
 
-        Every survivor expands the same samples in the reset, so their k agree afterwards.
+        Every survivor expands the same samples in the reset, so their k agree afterwards:
+        the reset starts from the least k of the *survivors* (the removed robots' last k
+        differs between survivors whose last message from it is of different ticks, e.g. a
+        robot killed between its sends; counted, it made their trees differ from the removal).
         """
-        k_team = min([self.agent.k, *(self.last_k[p] for p in self.last_k)])
+        gone = set(dead)
+        k_team = min([self.agent.k, *(k for p, k in self.last_k.items() if p not in gone)])
         self.agent.remove_robots(dead, dict(states_by_id), tick, k_team=k_team)
         for p in dead:
             self.last_k.pop(p, None)
