@@ -534,3 +534,17 @@ def test_realtime_launch_with_20_percent_loss_across_a_stage_switch(tmp_path: Pa
     # honest summary: not complete (the rescue takes ~40 s), and it says why
     assert not s.mission_complete and s.stages[1].reached_at_s is None
     assert s.failure_reason and "rescue" in s.failure_reason
+
+
+def test_agents_sharing_cores_wait_longer_before_removing_a_peer(monkeypatch) -> None:
+    """5 agents on 2 cores lagged their wall-clock slots by up to 1.14 s (a CI run of the
+    realtime test) and the one at 1.14 s was removed while alive: the launcher's silence
+    before a removal is 1 s times the agents per core; an explicit value wins."""
+    import mrptree.net.launch as L
+
+    monkeypatch.setattr(L.os, "cpu_count", lambda: 2)
+    assert L.auto_dead_after(2) == 1.0 and L.auto_dead_after(5) == 3.0
+    assert launch_options(5, lockstep=False).dead_after_s == 3.0
+    assert launch_options(5, dead_after_s=1.0).dead_after_s == 1.0
+    monkeypatch.setattr(L.os, "cpu_count", lambda: 16)
+    assert launch_options(5).dead_after_s == 1.0

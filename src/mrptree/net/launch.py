@@ -79,6 +79,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "LaunchError",
+    "auto_dead_after",
     "auto_realtime_budget",
     "free_ports",
     "launch",
@@ -158,15 +159,27 @@ def auto_realtime_budget(n_robots: int) -> str:
     return "time" if n_robots <= (os.cpu_count() or 1) else "samples"
 
 
+def auto_dead_after(n_robots: int, base_s: float = 1.0) -> float:
+    """Silence (s) before a peer is removed: ``base_s`` when every agent has a CPU core of
+    its own, else ``base_s`` times the agents per core. Agents that share cores fall behind
+    their wall-clock slots by the others' cycles, and a robot behind by more than the
+    silence is removed although it is alive: 5 agents on 2 cores lagged 0.5-1.14 s in the
+    rescue stage in a CI run of the realtime test, and the one at 1.14 s was removed with
+    1 s. Robots on computers of their own (``mrptree agent``) keep the agent's 1 s."""
+    return base_s * math.ceil(n_robots / (os.cpu_count() or 1))
+
+
 def launch_options(
     n_robots: int, *, delay_ms: float = 0.0, lockstep: bool = True, **changes: Any
 ) -> AgentOptions:
-    """The launcher's default agent options: ``peer_timeout_s = 2 s + delay`` and
-    :func:`auto_realtime_budget`; ``changes`` (AgentOptions fields, None: the default) win."""
+    """The launcher's default agent options: ``peer_timeout_s = 2 s + delay``,
+    :func:`auto_realtime_budget` and :func:`auto_dead_after`; ``changes`` (AgentOptions
+    fields, None: the default) win."""
     base: dict[str, Any] = {
         "mode": "lockstep" if lockstep else "realtime",
         "peer_timeout_s": 2.0 + delay_ms / 1e3,
         "realtime_budget": auto_realtime_budget(n_robots),
+        "dead_after_s": auto_dead_after(n_robots),
     }
     base.update({k: v for k, v in changes.items() if v is not None})
     return AgentOptions(**base)

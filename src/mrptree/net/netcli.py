@@ -338,6 +338,10 @@ LaunchBudgetOpt = Annotated[
         "--realtime-budget", help="realtime expansion budget: 'time' or 'samples' (default: by CPU)"
     ),
 ]
+LaunchDeadOpt = Annotated[
+    F,
+    _opt("--dead-after", help="silence before a peer is removed, s (default: 1 x agents per core)"),
+]
 WallOpt = Annotated[F, _opt("--timeout", help="overall wall-clock limit, s")]
 BasePortOpt = Annotated[
     int | None, _opt("--base-port", help="robot i listens on BASE_PORT + i (default: free ports)")
@@ -359,7 +363,7 @@ def launch(
     noise: NoiseOpt = None,
     max_duration_s: MaxDurOpt = None,
     peer_timeout_s: LaunchTimeoutOpt = None,
-    dead_after_s: DeadOpt = 1.0,
+    dead_after_s: LaunchDeadOpt = None,
     realtime_budget: LaunchBudgetOpt = None,
     timeout: WallOpt = None,
     base_port: BasePortOpt = None,
