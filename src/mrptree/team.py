@@ -281,3 +281,11 @@ class Team:
     def safety_reference(x: np.ndarray) -> np.ndarray:
         """Safety action of Alg. 2 line 7: UAVs hover where they are, UGVs brake to a stop."""
         return Team.project(np.asarray(x, dtype=np.float64)).copy()
+
+    def hold_references(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(refA (nA, 4), refG (nG, 3))``: every robot's safety reference at its initial
+        state (what a robot's process gives the bodies of the others it does not drive)."""
+        x0, nA = self.initial_states(), self.nA
+        refA = np.array([Team.safety_reference(x) for x in x0[:nA]]).reshape(nA, 4)
+        refG = np.array([Team.safety_reference(x) for x in x0[nA:]]).reshape(self.nG, 3)
+        return refA, refG

@@ -567,10 +567,10 @@ class AgentProcess:
     def _setup(self) -> None:
         from mrptree.agent import Agent
         from mrptree.sim.world_sim import WorldSim
-        from mrptree.team import Team
         from mrptree.tick import Snapshotter, TickCore
 
         sc, team, t0 = self.sc, self.team0, self.own_t0
+        noise = sc.noise.resolved()
         agent = Agent(team, t0, alpha=self.opts.alpha)
         self._agent = agent
         if self.opts.realtime:
@@ -581,14 +581,11 @@ class AgentProcess:
             agent.set_budget(0)  # expanded by wall time after each cycle
         if self.opts.realtime:
             agent.warm_up()  # compile every kernel now, not in the 10 Hz loop
-            WorldSim.warm_up(team, sc.noise.resolved(), sc.seed)
-        self._sim = WorldSim(team, sc.noise.resolved(), sc.seed)
+            WorldSim.warm_up(team, noise, sc.seed)
+        self._sim = WorldSim(team, noise, sc.seed)
         self.substeps = int(self.sim.substeps)
         self.sim.substeps = 1  # stepped one control step at a time to log every own true state
-        x0 = team.initial_states()
-        nA = team.nA
-        self.holdA = np.array([Team.safety_reference(x) for x in x0[:nA]]).reshape(nA, 4)
-        self.holdG = np.array([Team.safety_reference(x) for x in x0[nA:]]).reshape(team.nG, 3)
+        self.holdA, self.holdG = team.hold_references()
         last = sc.mission.stages[-1]
         self._snaps = Snapshotter(agent, [st.name for st in sc.mission.stages])
         self._core = TickCore(

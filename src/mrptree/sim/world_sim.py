@@ -455,11 +455,7 @@ class WorldSim:
         """Compile (or load from the cache) every kernel a cycle calls, on a throwaway
         simulator of the same team (the same read-only arrays: the same compiled variants),
         so that a realtime loop never stops for one (:meth:`mrptree.agent.Agent.warm_up`)."""
-        x0 = team.initial_states()
-        nA = team.nA
-        hA = np.array([team.safety_reference(x) for x in x0[:nA]]).reshape(nA, 4)
-        hG = np.array([team.safety_reference(x) for x in x0[nA:]]).reshape(team.nG, 3)
-        cls(team, noise, seed).run_cycle(hA, hG)
+        cls(team, noise, seed).run_cycle(*team.hold_references())
 
     def run_cycle(self, refA: np.ndarray, refG: np.ndarray, hold: bool = False) -> None:
         """Advance one planner cycle with references held; accumulates the metrics.
