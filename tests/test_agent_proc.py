@@ -86,6 +86,27 @@ class MissesFrom:
         self.inner.close()
 
 
+class LosesStatesAt:
+    """Transport wrapper on a sender: its state messages of ``ticks`` are lost for every
+    receiver (heartbeats get through)."""
+
+    def __init__(self, inner, ticks: set[int], key: bytes, team_id: str, sizes) -> None:
+        self.inner, self.ticks = inner, ticks
+        self.key, self.team_id, self.sizes = key, team_id, sizes
+        self.robot_id = inner.robot_id
+
+    def publish(self, payload: bytes) -> None:
+        m = decode(payload, self.key, team_id=self.team_id, state_sizes=self.sizes)
+        if not (m.kind == "state" and m.tick in self.ticks):
+            self.inner.publish(payload)
+
+    def receive(self) -> list[bytes]:
+        return self.inner.receive()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 class WrongFingerprintAt:
     """Transport wrapper: the state message of tick ``n`` carries a wrong fingerprint."""
 
@@ -224,6 +245,35 @@ def test_threads_over_memory_bus_equal_mission_runner(tmp_path: Path) -> None:
         assert np.array_equal(a["centres"], b["centres"]), a["label"]
         assert np.array_equal(a["parents"], b["parents"]), a["label"]
     assert any(len(s["path"]) > 1 for s in snaps)
+
+
+def test_lockstep_recovers_a_lost_message_whose_sender_has_gone_on(tmp_path: Path) -> None:
+    """Lockstep, robot 0's state messages of three ticks lost for everyone. Robot 0 heard
+    robot 1 and went on to the next tick; robot 1 still waits for the lost one, and robot 0's
+    heartbeats repeat its message before the last one: robot 1 gets every tick's message (no
+    prediction) and the run is the lossless one, fingerprint for fingerprint. Before, the
+    heartbeats repeated only the last message (of the next tick), robot 1 waited the whole
+    peer timeout and predicted robot 0 (``missing`` at those ticks)."""
+    scen = small_team(["uav0", "ugv0"], tmp_path / "two.json")
+    lost = {3, 7, 12}
+
+    def wrap(rid, tr, sc, team):
+        return LosesStatesAt(tr, lost, KEY, sc.name[:32], team.state_sizes) if rid == 0 else tr
+
+    outc = run_team_threads(scen, tmp_path, wrap=wrap, max_duration_s=2.0, peer_timeout_s=20.0)
+    assert all(o.reason == "max_duration" and o.exit_code == 0 for o in outc.values())
+    ticks = read_agent_log(tmp_path / "robot1")["ticks"]
+    assert len(ticks) == 20
+    assert all(r["received"] == [0] and r["missing"] == [] for r in ticks), [
+        r["tick"] for r in ticks if r["missing"]
+    ]
+    end = read_agent_log(tmp_path / "robot1")["end"]
+    assert end["recovered"] == len(lost)
+    ref = MissionRunner(load_scenario(scen), planners="per-robot", max_duration_s=2.0).run()
+    for t, ag in enumerate(ref.agents):
+        rid = Team(load_scenario(scen)).order[t]
+        fps = [r["fp"] for r in read_agent_log(tmp_path / f"robot{rid}")["ticks"]]
+        assert fps == [ag.fp_history[i] for i in range(len(fps))]
 
 
 def test_silent_peer_is_removed_at_the_same_tick_by_every_survivor(tmp_path: Path) -> None:

@@ -192,10 +192,11 @@ def test_loss_and_delay_end_safely_and_are_counted(tmp_path: Path) -> None:
     assert net.messages_late == sum(p["late"] for p in per_robot.values())
     assert net.late_fingerprint_mismatches <= net.fingerprint_mismatches
     # a lost state message is missed by the 4 other robots: predicted, or recovered from the
-    # sender's next liveness heartbeat when that came in time
+    # sender's liveness heartbeats, which in lockstep repeat its last two state messages
+    # (the sender may have gone on to the next tick): here that is nearly always in time
     missed = sum(p["missing"] for p in per_robot.values())
     assert missed + net.messages_recovered >= 4 * net.messages_dropped
-    assert missed > 0 and net.messages_recovered > 0
+    assert net.messages_recovered > missed
     lat = s.launch.recorder["mean_latency_ms"]
     assert all(190 <= v < 400 for v in lat.values()), lat
     assert not s.launch.dead

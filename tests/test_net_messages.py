@@ -245,14 +245,18 @@ def test_guard_self_stale_duplicate_heartbeat(caplog) -> None:
     assert g.accept(f(robot_id=1, tick=5)) is None  # duplicate
     assert g.accept(f(robot_id=1, tick=4)) is None  # stale
     assert g.accept(f(robot_id=1, kind="heartbeat", tick=-1)) is None  # stale heartbeat
+    # a lockstep sender's heartbeat repeats the message before its last one too: one tick
+    # behind the last state passes (that state message may be the one that was lost), two not
+    assert g.accept(f(robot_id=1, kind="heartbeat", tick=4)).tick == 4
+    assert g.accept(f(robot_id=1, kind="heartbeat", tick=3)) is None
     assert g.accept(f(robot_id=2, tick=1)) is not None  # other senders are independent
     assert g.accept(f(robot_id=1, tick=6)) is not None
     assert g.accept(f(robot_id=1, kind="bye", tick=6)) is not None
     assert g.accept(f(robot_id=1, kind="bye", tick=2)) is None  # old bye replayed
     assert g.accept(b"junk") is None
-    assert g.accepted == 6
+    assert g.accepted == 7
     assert g.rejected == collections.Counter(
-        {"self": 1, "duplicate": 1, "stale": 3, "malformed": 1}
+        {"self": 1, "duplicate": 1, "stale": 4, "malformed": 1}
     )
     assert g.last_tick == {1: 6, 2: 1}
 

@@ -563,9 +563,12 @@ class MessageGuard:
     :meth:`accept` decodes a frame and additionally rejects the agent's own messages (``"self"``)
     and out-of-order or repeated ticks per sender: a ``state`` message whose tick equals the last
     accepted state tick from that robot is a ``"duplicate"``, an older one is ``"stale"``.
-    Heartbeats and byes are not ordered among themselves, but one whose tick is older than the
-    last accepted state tick from its sender is ``"stale"`` (so start-up heartbeats, tick -1,
-    pass until the first state message of that sender, and an old ``bye`` cannot be replayed).
+    Heartbeats and byes are not ordered among themselves, but a bye whose tick is older than the
+    last accepted state tick from its sender is ``"stale"``, and so is a heartbeat more than one
+    tick older (start-up heartbeats, tick -1, pass until the first state message of that sender
+    after tick 0, and an old ``bye`` cannot be replayed). A heartbeat one tick behind is a
+    lockstep sender's repeat of the state message before its last one, which the receiver may
+    have lost while it got the last one.
 
     ``rejected`` counts rejections by reason, ``accepted`` counts accepted messages, and
     ``last_tick`` maps a robot id to its last accepted state tick. Never raises.
@@ -618,7 +621,8 @@ class MessageGuard:
             if msg.kind == "state" and msg.tick == last:
                 self._reject("duplicate", f"robot {rid} tick {msg.tick} again")
                 return None
-            if msg.tick < last:
+            oldest = last - 1 if msg.kind == "heartbeat" else last
+            if msg.tick < oldest:
                 self._reject("stale", f"robot {rid} tick {msg.tick} < last {last}")
                 return None
         if msg.kind == "state":

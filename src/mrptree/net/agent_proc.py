@@ -42,9 +42,12 @@ long as it says so, up to ``max_wait_s``. The liveness heartbeat repeats the fie
 state, fingerprint) of the sender's last state message, so a state message lost on the way (e.g.
 dropped by Zenoh's congestion control while the network is flooded, or by the fault injection) is
 recovered from the next heartbeat that gets through (counted as ``recovered``;
-``recover_from_heartbeats=False`` turns this off). Wall time per tick is whatever the slowest
-robot (or the timeout) needs. With a perfect network the run is therefore the in-process one,
-however loaded the machine.
+``recover_from_heartbeats=False`` turns this off). In lockstep the heartbeat also repeats the
+message before the last: a robot whose message of tick t was lost for everyone has heard its
+peers' messages of t and gone on to t + 1, while they still wait for its t (without the repeat
+they waited the whole ``peer_timeout_s`` and predicted it). Wall time per tick is whatever the
+slowest robot (or the timeout) needs. With a perfect network the run is therefore the in-process
+one, however loaded the machine.
 
 *Realtime*: ticks at 10 Hz (``cycle_s``) on the wall clock from an epoch agreed in the handshake
 (the latest "ready" time announced in the peers' heartbeats plus ``start_delay_s``). After
@@ -241,7 +244,15 @@ def fault_seed_for(seed: int, robot_id: int) -> int:
 class _Publisher:
     """This robot's outgoing messages and their counters (thread-safe: the liveness thread)."""
 
-    def __init__(self, transport: Transport, team_id: str, robot_id: int, key: bytes | None):
+    def __init__(
+        self,
+        transport: Transport,
+        team_id: str,
+        robot_id: int,
+        key: bytes | None,
+        *,
+        repeat_previous: bool = False,
+    ):
         self.transport = transport
         self.team_id = team_id
         self.robot_id = robot_id
@@ -251,6 +262,12 @@ class _Publisher:
         self._lock = threading.Lock()
         self.last_fields: tuple[int, int, int, np.ndarray, dict[str, Any]] | None = None
         """(tick, k, fingerprint, state, extension fields) of the last state message."""
+        self.prev_fields: tuple[int, int, int, np.ndarray, dict[str, Any]] | None = None
+        """The same of the state message before it."""
+        self.repeat_previous = bool(repeat_previous)
+        """Liveness heartbeats repeat the state message before the last one too (lockstep: a
+        robot whose message of tick t was lost has gone on to t + 1 once it heard everyone, and
+        its peers still wait for t)."""
         self.published = self.message_bytes = 0
         self.state_published = self.state_bytes = self.state_dropped = 0
 
@@ -286,7 +303,7 @@ class _Publisher:
         self.published += 1
         self.message_bytes += len(data)
         if kind == "state":
-            self.last_fields = (tick, k, fp, state, ext)
+            self.prev_fields, self.last_fields = self.last_fields, (tick, k, fp, state, ext)
             self.state_published += 1
             self.state_bytes += len(data)
             self.state_dropped += self._dropped() > lost0
@@ -305,8 +322,11 @@ class _Publisher:
 
     def liveness(self) -> None:
         """A liveness heartbeat: the fields of the last state message again (lock-ordered after
-        it), so that it can stand in for that message if it was lost."""
+        it), so that it can stand in for that message if it was lost; with ``repeat_previous``
+        first one with those of the message before it."""
         with self._lock:
+            if self.repeat_previous and self.prev_fields is not None:
+                self._send("heartbeat", *self.prev_fields)
             if self.last_fields is not None:
                 self._send("heartbeat", *self.last_fields)
 
@@ -421,7 +441,7 @@ class AgentProcess:
             own_id=robot_id,
         )
         self.guard = MessageGuard(self.team_id, key, self.team0.state_sizes, robot_id)
-        self.pub = _Publisher(transport, self.team_id, robot_id, key)
+        self.pub = _Publisher(transport, self.team_id, robot_id, key, repeat_previous=opts.lockstep)
         sig = sc.position_sigma(robot_id)
         self.pub.position_sigma_m = sig if sig > 0.0 else None
         self.alive = _Liveness(self.pub, opts.alive_period_s, robot_id)
