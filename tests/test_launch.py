@@ -22,6 +22,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from mrptree.errors import ConfigurationError
 from mrptree.net.agentlog import read_agent_log, read_snapshots
 from mrptree.net.launch import LaunchError, free_ports, launch, launch_options, parse_kill
 from mrptree.net.netcli import agent as agent_cmd
@@ -453,6 +454,7 @@ def test_agent_options_reach_the_agent_command_unchanged(monkeypatch, tmp_path: 
         realtime_expand_frac=0.4,
         realtime_chunk=7,
         realtime_max_samples=40,
+        realtime_core_share=0.4,
         exit_with_parent=True,
         linger_s=0.0,
     )
@@ -549,3 +551,37 @@ def test_agents_sharing_cores_wait_longer_before_removing_a_peer(monkeypatch) ->
     assert launch_options(5, dead_after_s=1.0).dead_after_s == 1.0
     monkeypatch.setattr(L.os, "cpu_count", lambda: 16)
     assert launch_options(5).dead_after_s == 1.0
+
+
+def test_agents_sharing_cores_expand_their_share_of_the_budget(monkeypatch, tmp_path) -> None:
+    """At the full samples budget 5 agents on 2 cores fell up to 1 s behind their slots and
+    the team removed live robots (faults study, 200 ms delay and CPU hog cells): the launcher
+    gives each agent the budget times its share of a core, the same for every agent."""
+    import mrptree.net.launch as L
+    from mrptree.comm.transport import MemoryBus
+    from mrptree.net.agent_proc import AgentProcess
+
+    monkeypatch.setattr(L.os, "cpu_count", lambda: 2)
+    o = launch_options(5, lockstep=False)
+    assert o.realtime_budget == "samples" and o.realtime_core_share == pytest.approx(0.4)
+    assert launch_options(2, lockstep=False).realtime_core_share == 1.0
+    assert launch_options(5, lockstep=False, realtime_core_share=1.0).realtime_core_share == 1.0
+    assert launch_options(5, lockstep=False, realtime_budget="time").realtime_core_share == 1.0
+    with pytest.raises(ConfigurationError, match="realtime_core_share"):
+        AgentOptions(realtime_core_share=0.0)
+    budgets = {}
+    for share in (1.0, 0.4):
+        opts = AgentOptions(mode="realtime", realtime_budget="samples", realtime_core_share=share)
+        p = AgentProcess(
+            "sar_1uav_4ugv",
+            1,
+            transport=MemoryBus().endpoint(1),
+            out_dir=tmp_path / f"s{share}",
+            options=opts,
+        )
+        p._setup()
+        budgets[share] = (p.agent.budget, p.agent.reset_samples)
+        p.log.close()
+        p.snap_log.close()
+    assert budgets[1.0] == (20, 20)  # the scenario's samples_per_cycle
+    assert budgets[0.4] == (8, 8)

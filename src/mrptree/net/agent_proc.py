@@ -63,8 +63,11 @@ following cycles while the team follows what it has (or takes the safety action)
 tree is cut to the team's k_team by :meth:`Agent.cycle` (determinism rule 2); a peer whose message
 is missing is taken to have kept the team's pace (:meth:`~mrptree.tick.TickCore._k_others`), which
 it has whenever it expanded its budget, so a lost message does not make the trees differ.
-``realtime_budget="samples"`` expands the fixed budget whatever the time. A cycle that overruns
-is not skipped (the tree is rooted at the next tick); the overrun is counted.
+``realtime_budget="samples"`` expands the fixed budget whatever the time, cut to
+``realtime_core_share`` of it (the launcher gives agents that share cores their share: at the
+full budget 5 agents on 2 cores fell up to 1 s behind their slots and removed live robots).
+A cycle that overruns is not skipped (the tree is rooted at the next tick); the overrun is
+counted.
 
 Start-up
 --------
@@ -141,6 +144,7 @@ team order to ``snapshots.msgpack``.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import signal
 import threading
@@ -593,6 +597,8 @@ class AgentProcess:
         noise = sc.noise.resolved()
         agent = Agent(team, t0, alpha=self.opts.alpha)
         self._agent = agent
+        if self.opts.realtime and not self.time_budget:
+            agent.set_budget(math.ceil(agent.budget * self.opts.realtime_core_share))
         if self.opts.realtime:
             rs = self.opts.realtime_reset_samples
             agent.reset_samples = agent.budget if rs is None else rs

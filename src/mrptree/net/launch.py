@@ -169,12 +169,21 @@ def auto_dead_after(n_robots: int, base_s: float = 1.0) -> float:
     return base_s * math.ceil(n_robots / (os.cpu_count() or 1))
 
 
+def auto_core_share(n_robots: int, realtime_budget: str) -> float:
+    """The share of a CPU core each agent has (1 with a core each, or with the ``time``
+    budget, which already stops expanding at the cycle's share): the ``samples`` budget per
+    cycle is cut to it (:attr:`AgentOptions.realtime_core_share`)."""
+    if realtime_budget != "samples":
+        return 1.0
+    return min(1.0, (os.cpu_count() or 1) / max(1, n_robots))
+
+
 def launch_options(
     n_robots: int, *, delay_ms: float = 0.0, lockstep: bool = True, **changes: Any
 ) -> AgentOptions:
     """The launcher's default agent options: ``peer_timeout_s = 2 s + delay``,
-    :func:`auto_realtime_budget` and :func:`auto_dead_after`; ``changes`` (AgentOptions
-    fields, None: the default) win."""
+    :func:`auto_realtime_budget`, :func:`auto_core_share` and :func:`auto_dead_after`;
+    ``changes`` (AgentOptions fields, None: the default) win."""
     base: dict[str, Any] = {
         "mode": "lockstep" if lockstep else "realtime",
         "peer_timeout_s": 2.0 + delay_ms / 1e3,
@@ -182,6 +191,8 @@ def launch_options(
         "dead_after_s": auto_dead_after(n_robots),
     }
     base.update({k: v for k, v in changes.items() if v is not None})
+    if "realtime_core_share" not in changes or changes["realtime_core_share"] is None:
+        base["realtime_core_share"] = auto_core_share(n_robots, base["realtime_budget"])
     return AgentOptions(**base)
 
 

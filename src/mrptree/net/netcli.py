@@ -151,6 +151,14 @@ MaxSamplesOpt = Annotated[
         "--realtime-max-samples", help="realtime: most samples per cycle (default 4 x the budget)"
     ),
 ]
+CoreShareOpt = Annotated[
+    float,
+    _opt(
+        "--realtime-core-share",
+        help="realtime samples budget: this agent's share of a CPU core (the budget per cycle "
+        "is cut to it; the same for every agent of the team)",
+    ),
+]
 LingerOpt = Annotated[F, _opt("--linger", help="pause before closing the transport, s")]
 ParentOpt = Annotated[
     bool, _opt("--exit-with-parent", hidden=True, help="stop when the parent process ends")
@@ -188,6 +196,7 @@ def agent(
     realtime_expand_frac: FracOpt = 0.6,
     realtime_chunk: ChunkOpt = 5,
     realtime_max_samples: MaxSamplesOpt = None,
+    realtime_core_share: CoreShareOpt = 1.0,
     linger_s: LingerOpt = None,
     exit_with_parent: ParentOpt = False,
     verbose: VerboseOpt = False,

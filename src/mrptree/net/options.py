@@ -71,6 +71,12 @@ class AgentOptions:
     """Realtime time budget: at most this many samples per cycle (default: the robot's
     nominal budget, so that every robot's k stays predictable when a message is lost; more
     makes the robots' k differ, and a lost message then makes the trees differ)."""
+    realtime_core_share: float = 1.0
+    """Realtime ``samples`` budget: the share of a CPU core this agent has (agents that share
+    cores); the samples expanded per cycle are the robot's budget times it, rounded up (every
+    agent of a team must be given the same share, as the launcher does). At full budget 5
+    agents on 2 cores fell up to 1 s behind their wall-clock slots, and the team removed live
+    robots; with the budget cut to their share they keep their slots."""
     realtime_reset_samples: int | None = None
     """Realtime: samples expanded at once when the tree is reset (a resync, a stage switch, a
     removal) instead of the scenario's ``initial_samples`` (default: the robot's budget), so
@@ -110,6 +116,10 @@ class AgentOptions:
         if type(self.realtime_chunk) is not int or self.realtime_chunk < 1:
             raise ConfigurationError(
                 f"realtime_chunk must be an int >= 1, got {self.realtime_chunk!r}"
+            )
+        if not 0.0 < self.realtime_core_share <= 1.0:
+            raise ConfigurationError(
+                f"realtime_core_share must be in (0, 1], got {self.realtime_core_share!r}"
             )
         r = self.realtime_reset_samples
         if r is not None and (type(r) is not int or r < 0):
