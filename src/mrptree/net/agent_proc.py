@@ -597,9 +597,9 @@ class AgentProcess:
         noise = sc.noise.resolved()
         agent = Agent(team, t0, alpha=self.opts.alpha)
         self._agent = agent
-        if self.opts.realtime and not self.time_budget:
-            agent.set_budget(math.ceil(agent.budget * self.opts.realtime_core_share))
         if self.opts.realtime:
+            if not self.time_budget:
+                agent.set_budget(math.ceil(agent.budget * self.opts.realtime_core_share))
             rs = self.opts.realtime_reset_samples
             agent.reset_samples = agent.budget if rs is None else rs
         if self.time_budget:

@@ -191,8 +191,7 @@ def launch_options(
         "dead_after_s": auto_dead_after(n_robots),
     }
     base.update({k: v for k, v in changes.items() if v is not None})
-    if "realtime_core_share" not in changes or changes["realtime_core_share"] is None:
-        base["realtime_core_share"] = auto_core_share(n_robots, base["realtime_budget"])
+    base.setdefault("realtime_core_share", auto_core_share(n_robots, base["realtime_budget"]))
     return AgentOptions(**base)
 
 
