@@ -385,6 +385,21 @@ def test_cli_bad_scenario_exits_2_with_message(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "bad.toml" in r.output
 
 
+def test_cli_launch_without_zenoh_exits_2_with_the_install_hint(monkeypatch, tmp_path) -> None:
+    """A fresh ``pip install .`` has no Zenoh (an extra): ``mrptree launch`` says what to
+    install and exits 2, no traceback."""
+    import mrptree.net.zenoh_transport as zt
+    from mrptree.errors import MissingDependencyError
+
+    def no_zenoh():
+        raise MissingDependencyError(zt._INSTALL_HINT)
+
+    monkeypatch.setattr(zt, "_import_zenoh", no_zenoh)
+    res = CliRunner().invoke(cli(), ["launch", "--out", str(tmp_path), "--no-plots"])
+    assert res.exit_code == 2, res.output
+    assert "mrptree[zenoh]" in res.output and "Traceback" not in res.output
+
+
 def test_cli_bad_options_exit_2(tmp_path: Path) -> None:
     app = cli()
     r = CliRunner().invoke(

@@ -380,7 +380,7 @@ def launch(
     plots: PlotsOpt = True,
 ) -> None:
     """Run the mission with one OS process per robot over Zenoh; merge their logs."""
-    from mrptree.errors import ConfigurationError
+    from mrptree.errors import ConfigurationError, MissingDependencyError
 
     fields = {
         "seed": seed,
@@ -411,7 +411,7 @@ def launch(
             base_port=base_port,
             timeout_s=timeout,
         )
-    except ConfigurationError as e:
+    except (ConfigurationError, MissingDependencyError) as e:  # bad input, or no Zenoh
         _err(str(e))
         raise typer.Exit(2) from None
     except LaunchError as e:
