@@ -15,7 +15,7 @@ from mrptree.planning.heuristic import GeodesicHeuristic
 from mrptree.planning.kernels import expand_segment, start_floors
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
-from mrptree.sim.scripted import descent_path
+from mrptree.planning.heuristic import descent_path
 from mrptree.team import Team
 
 

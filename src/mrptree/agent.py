@@ -41,6 +41,7 @@ import numpy as np
 from mrptree.errors import ConfigurationError, PlannerError
 from mrptree.formation import Formation
 from mrptree.mission import StagePlan, assign_slots, fit_slots, plan_stages
+from mrptree.planning.formup import FormUp, departure_heading, plan_form_up
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
     FormationKernel,
@@ -76,6 +77,9 @@ STUCK_AFTER_S = 5.0
 :data:`STUCK_PROGRESS_M` for this long."""
 
 STUCK_PROGRESS_M = 0.5
+
+FORM_UP_RETRIES = 3
+"""How many times a form-up stopped by the lazy check is planned again."""
 
 ARRIVAL_HOLD_INSET_M = 0.5
 """After the plan ends, a robot this far inside the goal region may hold where it is."""
@@ -241,6 +245,13 @@ class Agent:
         (see :meth:`_reset_root`)."""
         self._check_carry = np.zeros(0)
         """Floors the lazy checks hold measured constraints to (see :func:`check_path`)."""
+        self.form_up: tuple[FormUp, int] | None = None
+        """The form-up being followed and the tick it began (see :meth:`_plan_form_up`)."""
+        self.form_ups = 0
+        """Form-ups planned."""
+        self._form_up_failures = 0
+        self._form_up_retry = False
+        self._unfitted: StagePlan | None = None
         self._enter_stage(0, self._x0, tick=0)
         self.expand(pl.initial_samples)
         self.committed_fp = self.tree.fingerprint()
@@ -402,18 +413,62 @@ class Agent:
         team_x: list[np.ndarray],
         tick: int,
         fit_x: list[np.ndarray] | None = None,
+        form_up: bool = True,
     ) -> None:
         """Enter stage ``si`` at ``tick``: its formation fitted to ``fit_x`` (default
-        ``team_x``), its context, and the tree rooted at ``team_x``."""
+        ``team_x``), its context, and the tree rooted at ``team_x``; with ``form_up``, the
+        stage's cars first turn to the departure heading when they need to
+        (:meth:`_plan_form_up`). Without it the stage is entered again (after a form-up):
+        its formation is fitted anew from the declared one."""
         mode = self.team.scenario.planner.slot_assignment
         fit = team_x if fit_x is None else fit_x
-        self.stages[si] = fit_slots(self.team, self.stages[si], fit, mode)
+        if form_up or self._unfitted is None:
+            self._unfitted = self.stages[si]
+        self.stages[si] = fit_slots(self.team, self._unfitted, fit, mode)
         self.stage_index = si
         self._safety_refs = None
         self._progress = (math.inf, tick)
         self.ctx = self._stage_context(si)
         self._reset_root(team_x, tick)
         self.blocked = self._blocked()
+        self.form_up = None
+        if form_up:
+            self._form_up_failures = 0
+            self._plan_form_up(fit, tick)
+
+    def _plan_form_up(self, team_x: list[np.ndarray], tick: int) -> None:
+        """Plan the form-up of the stage's cars from ``team_x`` (shared data: the stage's
+        starting states, or the agreed ones of a resync) to begin at ``tick``
+        (:func:`mrptree.planning.formup.plan_form_up`; none when no car needs one, when
+        the stage has no cars, when the formation starts at its goal or when some car
+        cannot turn). While it is followed the tree is not grown (it is rooted anew every
+        cycle); when it ends the stage is entered again from where the cars are."""
+        self.form_up = None
+        st = self.stage
+        tree = self.tree
+        nG = st.activeG.size
+        if nG == 0 or st.formation.turn_radius <= 0.0 or tree.hgoal[tree.root] == 0.0:
+            return
+        base = self.cost_to_go
+        heading = departure_heading(getattr(base, "base", base), tree.C[tree.root])
+        if heading is None:
+            return
+        radii = np.array([self.team.params[t].min_turning_radius_m for t in st.activeG])
+        plan = plan_form_up(
+            self._pack(team_x), st.activeA.size, nG, self.tm, heading, radii, self.cycle_s
+        )
+        if plan is None:
+            return
+        self.form_up = (plan, tick)
+        self.form_ups += 1
+        how = "together" if plan.together else "one at a time"
+        self.events.append(
+            (
+                tick,
+                f"form-up: {len(plan.cars)} car(s) turn to {math.degrees(plan.heading):.0f} deg"
+                f" {how}, {len(plan) * self.cycle_s:.1f} s",
+            )
+        )
 
     def _blocked(self) -> str | None:
         """Why the current stage cannot be done from where it begins (None: it can, or
@@ -582,7 +637,11 @@ class Agent:
         self._safety_refs = None
         self._k = int(k0)
         x_b = [np.asarray(x, dtype=np.float64) for x in base_x]
+        # a form-up under way is planned again from the agreed states
+        form_up = self.form_up is not None or self._form_up_retry
+        self._form_up_retry = False
         if stage > self.stage_index and not self.arrived:
+            form_up = False  # entering the stage plans its own
             for i in range(self.stage_index, stage):
                 self.stage_reached.setdefault(i, tick)
             old = set(self.stage.active.tolist())
@@ -604,7 +663,10 @@ class Agent:
         for t, xs in zip(st.active, self._split(x), strict=True):
             after[t] = xs
         self._reset_root(after, tick)
-        self._expand_reset()
+        if form_up:
+            self._plan_form_up(after, tick)
+        if self.form_up is None:
+            self._expand_reset()
         self.committed_fp = self.tree.fingerprint()
 
     def set_extra_obstacles(self, boxes: np.ndarray) -> None:
@@ -761,18 +823,26 @@ class Agent:
             ra, rg, safety = self._arrival_refs(self._pack(team_x), team_x, events)
         else:
             x_meas = self._pack(team_x)
-            path = self._checked_path(x_meas, team_x, pred)
-            if len(path) < 2:
-                safety = True
-                ra, rg = self._safety_action(x_meas, team_x, pred, tick, events)
+            if self._form_up_retry:
+                self._form_up_retry = False
+                self._plan_form_up(team_x, tick)
+            if self.form_up is not None and tick - self.form_up[1] >= len(self.form_up[0]):
+                self._end_form_up(team_x, tick, events)
+            if self.form_up is not None:
+                ra, rg, safety = self._form_up_step(x_meas, team_x, pred, tick, events)
             else:
-                ra, rg = self._follow(path[1], team_x, pred)
+                path = self._checked_path(x_meas, team_x, pred)
+                if len(path) < 2:
+                    safety = True
+                    ra, rg = self._safety_action(x_meas, team_x, pred, tick, events)
+                else:
+                    ra, rg = self._follow(path[1], team_x, pred)
         refA[st.activeA] = ra
         refG[st.activeG - nA] = rg
         self.committed_fp = self.tree.fingerprint()
         self.fp_history[tick] = self.committed_fp
         t1 = time.perf_counter()
-        if not self.arrived:
+        if not self.arrived and self.form_up is None:
             self.expand(self._budget)
         t2 = time.perf_counter()
         for e in events:
@@ -885,6 +955,54 @@ class Agent:
                 return path
             tree.remove_subtree(steps[bad])
         return [tree.root]
+
+    def _form_up_step(
+        self, x_meas: np.ndarray, team_x: list[np.ndarray], pred, tick: int, events: list[str]
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """A cycle of the form-up: its references for this tick after the lazy check (the
+        measured team propagated along the next ``lazy_check_s`` of the form-up); the tree
+        is rooted where they lead (like the safety action's reset). When the check fails
+        the team takes the safety action and the form-up is planned again next cycle from
+        where the team is (at most :data:`FORM_UP_RETRIES` times; then the tree plans from
+        there). Returns ``(refA, refG, safety)``."""
+        plan, t0 = self.form_up  # type: ignore[misc]
+        i = tick - t0
+        st = self.stage
+        nA, nG = st.activeA.size, st.activeG.size
+        L = max(self.lazy_nodes, 1)
+        ra, rg = plan.refs(i)
+        refsA = np.ascontiguousarray(np.broadcast_to(ra, (L, *ra.shape)))
+        refsG = np.ascontiguousarray(np.array([plan.refs(i + j)[1] for j in range(L)]))
+        out = np.empty((L, x_meas.size))
+        carry = self._check_carry
+        if check_path(x_meas, ra, rg, refsA, refsG, nA, nG, self.tm, L, out, carry) < L:
+            self.form_up = None
+            self._form_up_failures += 1
+            self._form_up_retry = self._form_up_failures <= FORM_UP_RETRIES
+            events.append("form-up stopped by the lazy check")
+            return (*self._safety_action(x_meas, team_x, pred, tick, events), True)
+        self._safety_refs = None
+        xn = np.empty_like(x_meas)
+        posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
+        floor = np.zeros(st.active.size + 3)
+        team_cycle(x_meas, ra, rg, nA, nG, self.tm, np.zeros(3), False, posA, posG, floor, xn)
+        after = list(team_x)
+        for t, xs in zip(st.active, self._split(xn), strict=True):
+            after[t] = xs
+        self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
+        return ra, rg, False
+
+    def _end_form_up(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> None:
+        """The form-up has ended: the stage is entered again from where the team is, its
+        formation fitted to the form-up's predicted end (shared data), and the tree grows."""
+        plan, _ = self.form_up  # type: ignore[misc]
+        st = self.stage
+        fit = list(team_x)
+        for t, xs in zip(st.active, self._split(plan.X[-1]), strict=True):
+            fit[t] = xs
+        self._enter_stage(st.index, team_x, tick, fit_x=fit, form_up=False)
+        events.append("form-up done")
+        self._expand_reset()
 
     def _safety_action(
         self, x_meas: np.ndarray, team_x: list[np.ndarray], pred, tick: int, events: list[str]

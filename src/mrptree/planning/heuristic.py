@@ -130,6 +130,29 @@ class GeodesicHeuristic(EuclideanHeuristic):
         return out
 
 
+def descent_path(h: GeodesicHeuristic, start: np.ndarray, max_steps: int = 100000) -> np.ndarray:
+    """Cell-centre polyline from ``start`` down the distance field to the goal (m, 2)."""
+    nx, ny = h.shape
+    i = int(np.clip(round((start[0] - h.origin[0]) / h.res), 0, nx - 1))
+    j = int(np.clip(round((start[1] - h.origin[1]) / h.res), 0, ny - 1))
+    pts = [np.asarray(start[:2], dtype=float)]
+    for _ in range(max_steps):
+        d = h.dist[i, j]
+        if d == 0.0 or not np.isfinite(d):
+            break
+        best = (d, i, j)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if 0 <= a < nx and 0 <= b < ny and h.dist[a, b] < best[0]:
+                    best = (h.dist[a, b], a, b)
+        if best[1:] == (i, j):
+            break
+        _, i, j = best
+        pts.append(h.origin + h.res * np.array([i, j]))
+    return np.array(pts)
+
+
 @njit(cache=True)
 def _geodesic_cost(C, dist, ox, oy, res, gx, gy, gr, unreachable, out):  # pragma: no cover
     """Cost-to-go of centres C: best of the 3 x 3 cells around each (field + offset)."""

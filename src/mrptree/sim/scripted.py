@@ -15,33 +15,10 @@ from typing import Any
 import numpy as np
 
 from mrptree.mission import plan_stages
-from mrptree.planning.heuristic import GeodesicHeuristic
+from mrptree.planning.heuristic import GeodesicHeuristic, descent_path
 from mrptree.scenario import Scenario
 from mrptree.sim.world_sim import WorldSim
 from mrptree.team import Team
-
-
-def descent_path(h: GeodesicHeuristic, start: np.ndarray, max_steps: int = 100000) -> np.ndarray:
-    """Cell-centre polyline from ``start`` down the distance field to the goal (m, 2)."""
-    nx, ny = h.shape
-    i = int(np.clip(round((start[0] - h.origin[0]) / h.res), 0, nx - 1))
-    j = int(np.clip(round((start[1] - h.origin[1]) / h.res), 0, ny - 1))
-    pts = [np.asarray(start[:2], dtype=float)]
-    for _ in range(max_steps):
-        d = h.dist[i, j]
-        if d == 0.0 or not np.isfinite(d):
-            break
-        best = (d, i, j)
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                a, b = i + di, j + dj
-                if 0 <= a < nx and 0 <= b < ny and h.dist[a, b] < best[0]:
-                    best = (h.dist[a, b], a, b)
-        if best[1:] == (i, j):
-            break
-        _, i, j = best
-        pts.append(h.origin + h.res * np.array([i, j]))
-    return np.array(pts)
 
 
 def run_scripted(
