@@ -41,7 +41,7 @@ import numpy as np
 from mrptree.errors import ConfigurationError, PlannerError
 from mrptree.formation import Formation
 from mrptree.mission import StagePlan, assign_slots, fit_slots, plan_stages
-from mrptree.planning.formup import FormUp, departure_heading, plan_form_up
+from mrptree.planning.formup import FormUp, departure_heading, lookahead_refs, plan_form_up
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
     FormationKernel,
@@ -80,6 +80,11 @@ STUCK_PROGRESS_M = 0.5
 
 FORM_UP_RETRIES = 3
 """How many times a form-up stopped by the lazy check is planned again."""
+
+FORM_UP_OVERTIME = 2.0
+FORM_UP_SLACK_S = 10.0
+"""A form-up still under way after ``FORM_UP_OVERTIME`` x its planned time plus this is
+given up (the tree plans from where the cars are)."""
 
 ARRIVAL_HOLD_INSET_M = 0.5
 """After the plan ends, a robot this far inside the goal region may hold where it is."""
@@ -466,7 +471,7 @@ class Agent:
             (
                 tick,
                 f"form-up: {len(plan.cars)} car(s) turn to {math.degrees(plan.heading):.0f} deg"
-                f" {how}, {len(plan) * self.cycle_s:.1f} s",
+                f" {how}, {plan.duration_s:.1f} s",
             )
         )
 
@@ -826,8 +831,8 @@ class Agent:
             if self._form_up_retry:
                 self._form_up_retry = False
                 self._plan_form_up(team_x, tick)
-            if self.form_up is not None and tick - self.form_up[1] >= len(self.form_up[0]):
-                self._end_form_up(team_x, tick, events)
+            if self.form_up is not None and self._form_up_over(tick):
+                self._end_form_up(team_x, pred, tick, events)
             if self.form_up is not None:
                 ra, rg, safety = self._form_up_step(x_meas, team_x, pred, tick, events)
             else:
@@ -965,14 +970,12 @@ class Agent:
         the team takes the safety action and the form-up is planned again next cycle from
         where the team is (at most :data:`FORM_UP_RETRIES` times; then the tree plans from
         there). Returns ``(refA, refG, safety)``."""
-        plan, t0 = self.form_up  # type: ignore[misc]
-        i = tick - t0
+        fu, _ = self.form_up  # type: ignore[misc]
         st = self.stage
         nA, nG = st.activeA.size, st.activeG.size
         L = max(self.lazy_nodes, 1)
-        ra, rg = plan.refs(i)
-        refsA = np.ascontiguousarray(np.broadcast_to(ra, (L, *ra.shape)))
-        refsG = np.ascontiguousarray(np.array([plan.refs(i + j)[1] for j in range(L)]))
+        refsA, refsG = lookahead_refs(fu, x_meas, self.tm, L)
+        ra, rg = refsA[0], refsG[0]
         out = np.empty((L, x_meas.size))
         carry = self._check_carry
         if check_path(x_meas, ra, rg, refsA, refsG, nA, nG, self.tm, L, out, carry) < L:
@@ -981,6 +984,7 @@ class Agent:
             self._form_up_retry = self._form_up_failures <= FORM_UP_RETRIES
             events.append("form-up stopped by the lazy check")
             return (*self._safety_action(x_meas, team_x, pred, tick, events), True)
+        fu.refs(x_meas)  # the turns go on from the measured state (as the copy did)
         self._safety_refs = None
         xn = np.empty_like(x_meas)
         posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
@@ -992,16 +996,22 @@ class Agent:
         self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
         return ra, rg, False
 
-    def _end_form_up(self, team_x: list[np.ndarray], tick: int, events: list[str]) -> None:
+    def _form_up_over(self, tick: int) -> bool:
+        """Whether the form-up has ended: every turn done (on the measured states), or
+        it has taken :data:`FORM_UP_OVERTIME` times its planned time plus
+        :data:`FORM_UP_SLACK_S`."""
+        fu, t0 = self.form_up  # type: ignore[misc]
+        limit = FORM_UP_OVERTIME * fu.duration_s + FORM_UP_SLACK_S
+        return fu.done or (tick - t0) * self.cycle_s > limit
+
+    def _end_form_up(self, team_x: list[np.ndarray], pred, tick: int, events: list[str]) -> None:
         """The form-up has ended: the stage is entered again from where the team is, its
-        formation fitted to the form-up's predicted end (shared data), and the tree grows."""
-        plan, _ = self.form_up  # type: ignore[misc]
-        st = self.stage
-        fit = list(team_x)
-        for t, xs in zip(st.active, self._split(plan.X[-1]), strict=True):
-            fit[t] = xs
-        self._enter_stage(st.index, team_x, tick, fit_x=fit, form_up=False)
-        events.append("form-up done")
+        formation fitted to the tree root's prediction of this tick (shared data, as at a
+        stage switch), and the tree grows."""
+        fu, _ = self.form_up  # type: ignore[misc]
+        fit = [p if p is not None else team_x[t] for t, p in enumerate(pred)]
+        self._enter_stage(self.stage.index, team_x, tick, fit_x=fit, form_up=False)
+        events.append("form-up done" if fu.done else "form-up given up (overtime)")
         self._expand_reset()
 
     def _safety_action(

@@ -29,8 +29,8 @@ car cannot turn at all, there is no form-up (the tree plans from where the cars 
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -60,7 +60,7 @@ ARC_REACHED_M = 0.25
 """An arc ends when the car is this close to its point ..."""
 
 ARC_STOPPED_M_S = 0.05
-"""... or, after :data:`ARC_MIN_S`, slower than this ..."""
+"""... or, after :data:`ARC_MIN_S`, has moved slower than this ..."""
 
 ARC_MIN_S = 1.0
 
@@ -70,8 +70,15 @@ ARC_MAX_S = 6.0
 TURN_MAX_S = 45.0
 """A car's turn that takes longer than this is not feasible."""
 
-SETTLED_M_S = 0.05
-"""A car that has turned holds until it is slower than this."""
+SETTLE_S = 1.0
+SETTLE_MAX_S = 5.0
+"""A car that has turned brakes to where it was; its turn is done when it has held at
+least ``SETTLE_S`` and stands still (moved less than ``ARC_STOPPED_M_S`` x
+``STOP_WINDOW_S`` in ``STOP_WINDOW_S``), or after ``SETTLE_MAX_S``."""
+
+STOP_WINDOW_S = 0.5
+"""An arc's car counts as stopped when it moved less than ``ARC_STOPPED_M_S`` times this
+in this long (positions, not the measured speed, whose error is a slow bias)."""
 
 
 def wrap(a: float) -> float:
@@ -96,7 +103,8 @@ def departure_heading(cost: EuclideanHeuristic, c: np.ndarray) -> float | None:
 
 
 class _Turn:
-    """One car's multi-point turn to ``target`` (a state machine on the car's state)."""
+    """One car's multi-point turn to ``target``: a state machine on the car's state (the
+    simulated one when the form-up is planned, the measured one when it is followed)."""
 
     def __init__(
         self,
@@ -115,7 +123,10 @@ class _Turn:
         self.cycle_s = cycle_s
         self.point: np.ndarray | None = None
         self.phase_ticks = 0
+        self.ticks = 0
+        self.trail: list[tuple[float, float]] = []
         self.hold: np.ndarray | None = None
+        self.settle = 0
         self.done = False
 
     def _arc_point(self, x: np.ndarray) -> np.ndarray:
@@ -129,15 +140,28 @@ class _Turn:
         r = self.radius_m
         return np.array([x[0] + r * (along * cp - lat * sp), x[1] + r * (along * sp + lat * cp)])
 
+    def _stop(self, x: np.ndarray) -> np.ndarray:
+        self.hold = np.array([x[0], x[1], x[3]], dtype=np.float64)
+        self.settle = 0
+        return self.hold
+
     def ref(self, x: np.ndarray) -> np.ndarray:
         """The car's reference this cycle, from its state ``x`` (5,)."""
+        self.trail.append((float(x[0]), float(x[1])))
+        back = int(round(STOP_WINDOW_S / self.cycle_s))
         if self.hold is not None:
-            if abs(float(x[2])) < SETTLED_M_S:
-                self.done = True
+            self.settle += 1
+            t = self.settle * self.cycle_s
+            p0 = self.trail[-1 - back] if len(self.trail) > back else self.trail[0]
+            still = math.hypot(x[0] - p0[0], x[1] - p0[1]) < ARC_STOPPED_M_S * STOP_WINDOW_S
+            self.done = self.done or (t >= SETTLE_S and still) or t >= SETTLE_MAX_S
             return self.hold
+        self.ticks += 1
         if abs(wrap(float(x[3]) - self.target)) <= ALIGNED_RAD:
-            self.hold = np.array([x[0], x[1], x[3]], dtype=np.float64)
-            return self.hold
+            return self._stop(x)
+        if self.ticks * self.cycle_s > TURN_MAX_S:
+            self.timed_out = True
+            return self._stop(x)
         if self.point is None:
             self.point = self._arc_point(x)
             self.phase_ticks = 0
@@ -145,7 +169,11 @@ class _Turn:
             self.phase_ticks += 1
             t = self.phase_ticks * self.cycle_s
             near = math.hypot(x[0] - self.point[0], x[1] - self.point[1]) < ARC_REACHED_M
-            stopped = t >= ARC_MIN_S and abs(float(x[2])) < ARC_STOPPED_M_S
+            stopped = False
+            if t >= ARC_MIN_S and len(self.trail) > back:
+                p0 = self.trail[-1 - back]
+                moved = math.hypot(x[0] - p0[0], x[1] - p0[1])
+                stopped = moved < ARC_STOPPED_M_S * STOP_WINDOW_S
             if near or stopped or t >= ARC_MAX_S:
                 self.forward = not self.forward
                 self.point = self._arc_point(x)
@@ -153,45 +181,78 @@ class _Turn:
         return np.array([self.point[0], self.point[1], self.target])
 
 
-@dataclass(frozen=True)
 class FormUp:
-    """A planned form-up: the references of every cycle and the predicted team states."""
+    """A form-up: the cars' turns (their variants fixed when it was planned), together or
+    one at a time; :meth:`refs` gives the stage's references of a cycle from the team
+    state, so the turns run in feedback on whatever state they are given."""
 
-    heading: float
-    """The departure heading (rad)."""
-    refA: np.ndarray
-    """(nA, 4): the stage's UAVs hover where they are."""
-    refsG: np.ndarray
-    """(T, nG, 3): the stage's cars' references, cycle by cycle."""
-    X: np.ndarray
-    """(T, nx): the predicted team state (flat, the stage's robots) after each cycle."""
-    cars: tuple[int, ...]
-    """The stage's cars (indices among its UGVs) that turn."""
-    together: bool
-    """Whether the cars turn together (else one at a time, in this order)."""
+    def __init__(
+        self,
+        heading: float,
+        variants: list[tuple[int, tuple[int, bool, float, float]]],
+        together: bool,
+        nA: int,
+        nG: int,
+        cycle_s: float,
+    ) -> None:
+        self.heading = heading
+        self.variants = variants
+        self.cars = tuple(i for i, _ in variants)
+        self.together = together
+        self.nA = nA
+        self.nG = nG
+        self.cycle_s = cycle_s
+        self.turns = {i: _Turn(heading, *v, cycle_s) for i, v in variants}
+        self.q = 0
+        self.refA: np.ndarray | None = None
+        self.holdG: np.ndarray | None = None
+        self.duration_s = 0.0
+        """How long the form-up took when it was planned (s)."""
 
-    def __len__(self) -> int:
-        return int(self.refsG.shape[0])
+    def fresh(self) -> FormUp:
+        """This form-up from its beginning."""
+        f = FormUp(self.heading, self.variants, self.together, self.nA, self.nG, self.cycle_s)
+        f.duration_s = self.duration_s
+        return f
 
-    def refs(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """References of cycle ``i`` (the last cycle's hold after the end)."""
-        return self.refA, self.refsG[min(i, len(self) - 1)]
+    @property
+    def done(self) -> bool:
+        return all(t.done for t in self.turns.values())
+
+    def refs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """References of this cycle for the team state ``x`` (flat, the stage's robots):
+        the UAVs hover and the cars that do not turn (yet) brake where they were when
+        the form-up began."""
+        nA, nG = self.nA, self.nG
+        base = 12 * nA
+        if self.refA is None:
+            self.refA = np.array(
+                [[x[12 * i], x[12 * i + 1], x[12 * i + 2], x[12 * i + 8]] for i in range(nA)]
+            ).reshape(nA, 4)
+            self.holdG = np.array(
+                [[x[base + 5 * i], x[base + 5 * i + 1], x[base + 5 * i + 3]] for i in range(nG)]
+            ).reshape(nG, 3)
+            # the first cycle holds: a parked car takes its first reference as where it is
+            # parked (:class:`mrptree.sim.world_sim.WorldSim`) and starts at the next one
+            return self.refA, self.holdG.copy()
+        assert self.holdG is not None
+        refG = self.holdG.copy()
+        moving = self.cars if self.together else self.cars[: self.q + 1]
+        for i in moving:
+            refG[i] = self.turns[i].ref(x[base + 5 * i : base + 5 * i + 5])
+        if not self.together and self.q < len(self.cars) and self.turns[self.cars[self.q]].done:
+            self.q += 1
+        return self.refA, refG
 
 
 def _simulate(
-    x0: np.ndarray,
-    floors: np.ndarray,
-    refA: np.ndarray,
-    holdG: np.ndarray,
-    turns: dict[int, _Turn],
-    nA: int,
-    nG: int,
-    tm: TeamKernel,
-    max_ticks: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Propagate the team while the cars in ``turns`` turn and the others hold; returns
-    (references (T, nG, 3), states (T, nx), floors at the end), or None when a step is
-    infeasible or the turns do not end in ``max_ticks``."""
+    fu: FormUp, x0: np.ndarray, floors: np.ndarray, tm: TeamKernel, max_ticks: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Run the form-up ``fu`` on the planner's model of the team from ``x0`` with the
+    feasibility test of every step against ``floors`` (ratcheting); returns (the team
+    states after each cycle (T, nx), the floors at the end), or None when a step is
+    infeasible, a turn times out or the form-up does not end in ``max_ticks``."""
+    nA, nG = fu.nA, fu.nG
     nS = nA + nG + 3
     sfloor = floors[:nS].copy()
     rfloor = floors[nS:].copy()
@@ -201,31 +262,70 @@ def _simulate(
     wind = np.zeros(3)
     x = x0.copy()
     xn = np.empty_like(x)
-    base = 12 * nA
-    refs: list[np.ndarray] = []
     states: list[np.ndarray] = []
     for _ in range(max_ticks):
-        if all(t.done for t in turns.values()):
-            return np.array(refs), np.array(states), np.concatenate([sfloor, rfloor])
-        refG = holdG.copy()
-        for i, turn in turns.items():
-            refG[i] = turn.ref(x[base + 5 * i : base + 5 * i + 5])
+        if fu.done:
+            if any(getattr(t, "timed_out", False) for t in fu.turns.values()):
+                return None
+            return np.array(states), np.concatenate([sfloor, rfloor])
+        refA, refG = fu.refs(x)
         ref_slack(refA, refG, tm, rcur)
         if not ratchet_ok(rcur, rfloor):
             return None
         if not team_cycle(x, refA, refG, nA, nG, tm, wind, True, posA, posG, sfloor, xn):
             return None
-        refs.append(refG)
         states.append(xn.copy())
         x, xn = xn, x
     return None
+
+
+def predict(fu: FormUp, x0: np.ndarray, tm: TeamKernel) -> np.ndarray | None:
+    """The team states (T, nx) of the form-up ``fu`` run from its beginning at ``x0`` on
+    the planner's model, checked against the floors of ``x0`` (None: infeasible)."""
+    f = fu.fresh()
+    nA, nG = fu.nA, fu.nG
+    base = 12 * nA
+    holdA = np.array(
+        [[x0[12 * i], x0[12 * i + 1], x0[12 * i + 2], x0[12 * i + 8]] for i in range(nA)]
+    )
+    holdG = np.array(
+        [[x0[base + 5 * i], x0[base + 5 * i + 1], x0[base + 5 * i + 3]] for i in range(nG)]
+    )
+    floors = np.empty(2 * (nA + nG) + 3)
+    start_floors(x0, holdA.reshape(nA, 4), holdG.reshape(nG, 3), nA, nG, tm, floors)
+    max_ticks = int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * max(len(fu.cars), 1) / fu.cycle_s))
+    sim = _simulate(f, x0, floors, tm, max_ticks)
+    return None if sim is None else sim[0]
+
+
+def lookahead_refs(
+    fu: FormUp, x0: np.ndarray, tm: TeamKernel, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The references of the next ``n`` cycles of the form-up ``fu`` (left as it is: a
+    copy runs) from the team state ``x0``, on the planner's model (for the lazy check)."""
+    f = copy.deepcopy(fu)
+    nA, nG = fu.nA, fu.nG
+    posA = np.empty((nA, 3))
+    posG = np.empty((nG, 2))
+    floor = np.zeros(nA + nG + 3)
+    x = x0.copy()
+    xn = np.empty_like(x)
+    refsA = np.empty((n, nA, 4))
+    refsG = np.empty((n, nG, 3))
+    for j in range(n):
+        refsA[j], refsG[j] = f.refs(x)
+        team_cycle(x, refsA[j], refsG[j], nA, nG, tm, np.zeros(3), False, posA, posG, floor, xn)
+        x, xn = xn, x
+    return refsA, refsG
 
 
 def _variants(err: float) -> list[tuple[int, bool, float]]:
     """(direction, forward first, arc length) in order of preference: the shorter way
     round first, then the longer arcs, forward first."""
     short = 1 if err > 0.0 else -1
-    return [(d, fwd, arc) for d in (short, -short) for arc in ARC_LENGTHS_M for fwd in (True, False)]
+    return [
+        (d, fwd, arc) for d in (short, -short) for arc in ARC_LENGTHS_M for fwd in (True, False)
+    ]
 
 
 def plan_form_up(
@@ -240,35 +340,33 @@ def plan_form_up(
     """The form-up of the stage's team at flat state ``x0`` (its UAVs then its cars) to
     ``heading``, or None when no car needs it (none is :data:`TRIGGER_RAD` off) or some
     car that should turn cannot (see the module's description). ``turn_radii`` are the
-    cars' minimum turning radii."""
+    cars' minimum turning radii. The form-up returned is at its beginning; its
+    ``duration_s`` is how long it took on the planner's model."""
     base = 12 * nA
-    yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
-    err = [wrap(heading - y) for y in yaw]
+    err = [wrap(heading - float(x0[base + 5 * i + 3])) for i in range(nG)]
     if not any(abs(e) > TRIGGER_RAD for e in err):
         return None
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
-    refA = np.array([[x0[12 * i], x0[12 * i + 1], x0[12 * i + 2], x0[12 * i + 8]] for i in range(nA)])
-    refA = refA.reshape(nA, 4)
-    max_ticks = int(math.ceil(TURN_MAX_S / cycle_s))
-
-    def hold_of(x: np.ndarray) -> np.ndarray:
-        g = np.array([[x[base + 5 * i], x[base + 5 * i + 1], x[base + 5 * i + 3]] for i in range(nG)])
-        return g.reshape(nG, 3)
-
-    holdG = hold_of(x0)
+    max_ticks = int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * len(cars) / cycle_s))
+    holdA = np.array(
+        [[x0[12 * i], x0[12 * i + 1], x0[12 * i + 2], x0[12 * i + 8]] for i in range(nA)]
+    )
+    holdG = np.array(
+        [[x0[base + 5 * i], x0[base + 5 * i + 1], x0[base + 5 * i + 3]] for i in range(nG)]
+    )
     floors = np.empty(2 * (nA + nG) + 3)
-    start_floors(x0, refA, holdG, nA, nG, tm, floors)
+    start_floors(x0, holdA.reshape(nA, 4), holdG.reshape(nG, 3), nA, nG, tm, floors)
 
     def best_turn(x: np.ndarray, fl: np.ndarray, i: int):
         """The quickest feasible variant of car i's turn from x (the others hold)."""
-        hold = hold_of(x)
         e = wrap(heading - float(x[base + 5 * i + 3]))
+        r = TURN_RADIUS_FACTOR * float(turn_radii[i])
         best = None
         for d, fwd, arc in _variants(e):
-            r = TURN_RADIUS_FACTOR * float(turn_radii[i])
-            sim = _simulate(x, fl, refA, hold, {i: _Turn(heading, d, fwd, arc, r, cycle_s)}, nA, nG, tm, max_ticks)
+            v = (d, fwd, arc, r)
+            sim = _simulate(FormUp(heading, [(i, v)], True, nA, nG, cycle_s), x, fl, tm, max_ticks)
             if sim is not None and (best is None or sim[0].shape[0] < best[1][0].shape[0]):
-                best = ((d, fwd, arc, r), sim)
+                best = (v, sim)
         return best
 
     solo = {}
@@ -278,19 +376,24 @@ def plan_form_up(
             return None
         solo[i] = b
     if len(cars) > 1:
-        turns = {i: _Turn(heading, *solo[i][0][:3], solo[i][0][3], cycle_s) for i in cars}
-        sim = _simulate(x0, floors, refA, holdG, turns, nA, nG, tm, max_ticks)
+        fu = FormUp(heading, [(i, solo[i][0]) for i in cars], True, nA, nG, cycle_s)
+        sim = _simulate(fu, x0, floors, tm, max_ticks)
         if sim is not None:
-            return FormUp(heading, refA, sim[0], sim[1], tuple(cars), True)
+            out = fu.fresh()
+            out.duration_s = sim[0].shape[0] * cycle_s
+            return out
     # one at a time, in the order of the stage's cars, each from where the others left it
-    refs, states = [], []
+    variants = []
     x, fl = x0, floors
+    ticks = 0
     for q, i in enumerate(cars):
         b = solo[i] if q == 0 else best_turn(x, fl, i)
         if b is None:
             return None
-        r, s, fl = b[1]
-        refs.append(r)
-        states.append(s)
-        x = s[-1]
-    return FormUp(heading, refA, np.concatenate(refs), np.concatenate(states), tuple(cars), False)
+        variants.append((i, b[0]))
+        states, fl = b[1]
+        ticks += states.shape[0]
+        x = states[-1]
+    out = FormUp(heading, variants, False, nA, nG, cycle_s)
+    out.duration_s = ticks * cycle_s
+    return out

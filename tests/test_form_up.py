@@ -1,0 +1,150 @@
+"""Form-up (issue 11, tight starts): cars parked at headings other than the one their
+formation departs along turn in place first, by multi-point turns planned from shared
+data and checked in closed loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mrptree import load_scenario
+from mrptree.agent import Agent
+from mrptree.families import generate
+from mrptree.planning.formup import (
+    ALIGNED_RAD,
+    TRIGGER_RAD,
+    departure_heading,
+    plan_form_up,
+    predict,
+    wrap,
+)
+from mrptree.planning.kernels import team_slack
+from mrptree.scenario import parse_scenario
+from mrptree.sim.run import run_mission
+from mrptree.team import Team
+
+
+def _one_car(yaw: float, wall_ahead_m: float | None, goal=(6.0, 16.0)):
+    """One car at (15, 16) in an open 30 x 32 m world, optionally a wall ``wall_ahead_m``
+    in front of it (along +x), the goal to the west."""
+    obstacles = []
+    if wall_ahead_m is not None:
+        x = 15.0 + wall_ahead_m
+        obstacles.append({"min_m": [x, 8.0, 0.0], "max_m": [x + 1.0, 24.0, 3.0]})
+    return parse_scenario(
+        {
+            "name": "one-car",
+            "seed": 3,
+            "workspace": {"size_m": [30.0, 32.0, 5.0], "obstacles": obstacles},
+            "noise": {"profile": "none"},
+            "planner": {"initial_samples": 0},
+            "groups": [{"name": "ground", "type": "ugv", "formation": "circle", "radius_m": 1.0}],
+            "robots": [
+                {
+                    "name": "ugv0",
+                    "type": "ugv",
+                    "group": "ground",
+                    "start": [15.0, 16.0],
+                    "yaw_rad": yaw,
+                }
+            ],
+            "mission": {
+                "stages": [
+                    {
+                        "name": "go",
+                        "groups": ["ground"],
+                        "formation": "separate",
+                        "goal": {"center_m": list(goal), "radius_m": 3.0},
+                    }
+                ]
+            },
+        },
+        "<test>",
+    )
+
+
+def _plan(sc):
+    team = Team(sc)
+    a = Agent(team, None)
+    st = a.stage
+    heading = departure_heading(a.cost_to_go, a.tree.C[a.tree.root])
+    radii = np.array([team.params[t].min_turning_radius_m for t in st.activeG])
+    x0 = a.tree.X[a.tree.root].copy()
+    p = plan_form_up(x0, st.activeA.size, st.activeG.size, a.tm, heading, radii, a.cycle_s)
+    return a, heading, x0, p
+
+
+@pytest.mark.timeout(120)
+def test_departure_heading_points_down_the_descent_toward_the_goal():
+    a, heading, _, _ = _plan(_one_car(0.0, None))
+    assert abs(wrap(heading - math.pi)) < 0.2  # the goal is due west, nothing in the way
+
+
+@pytest.mark.timeout(120)
+def test_a_car_facing_a_wall_turns_in_place_to_face_the_goal_behind_it():
+    """Facing the wall 1.6 m ahead (its planning radius is 1.05 m), the goal behind it:
+    the car turns round within a few metres of where it stands, never closer to the wall
+    than its margin, and ends stopped, facing the departure heading."""
+    a, heading, x0, p = _plan(_one_car(0.0, 1.6))
+    assert p is not None and p.cars == (0,)
+    X = predict(p, x0, a.tm)
+    assert X is not None and abs(X.shape[0] * a.cycle_s - p.duration_s) < 1e-9
+    yaw_end = X[-1, 3]
+    assert abs(wrap(yaw_end - heading)) <= ALIGNED_RAD + 0.02
+    assert abs(X[-1, 2]) < 0.05  # stopped
+    assert np.max(np.hypot(X[:, 0] - 15.0, X[:, 1] - 16.0)) < 3.5
+    # it backed up at some point (the wall leaves no room for a U-turn ahead of it)
+    assert np.min(X[:, 2]) < -0.1
+    # every state of the plan keeps the car's clearance (slack >= 0: outside its margin)
+    posA, posG, slack = np.empty((0, 3)), np.empty((1, 2)), np.empty(4)
+    for x in X:
+        team_slack(x, 0, 1, a.tm, posA, posG, slack)
+        assert slack[0] >= 0.0
+
+
+@pytest.mark.timeout(120)
+def test_no_form_up_for_a_car_already_facing_its_way():
+    _, heading, _, p = _plan(_one_car(math.pi + 0.5 * TRIGGER_RAD, None))
+    assert p is None
+
+
+@pytest.mark.timeout(120)
+def test_the_bundled_scenarios_need_no_form_up(sar1):
+    """The bundled teams start facing their way: no form-up, fingerprints unchanged."""
+    for sc in (sar1, load_scenario("sar_8uav_16ugv")):
+        a = Agent(Team(sc), None)
+        for si in range(len(a.stages)):
+            if si:
+                a._enter_stage(si, a._x0, tick=0)
+            assert a.form_up is None, (sc.name, si)
+        assert a.form_ups == 0
+
+
+@pytest.mark.timeout(300)
+def test_every_agent_plans_the_same_form_up_and_the_cars_turn_before_departing():
+    """Cars parked at random headings in a corner (generated, not tuned): every robot's
+    agent plans the identical form-up from the shared start; the mission completes with
+    no contact and no G violation on true states, the form-up done before the cars
+    leave the corner."""
+    sc = generate("headings", 6, seed=0).scenario
+    team = Team(sc)
+    agents = [Agent(team, r) for r in range(team.n)]
+    plans = [a.form_up for a in agents]
+    assert all(p is not None for p in plans)
+    p0 = plans[0][0]
+    x0 = agents[0].tree.X[agents[0].tree.root].copy()
+    X0 = predict(p0, x0, agents[0].tm)
+    assert X0 is not None
+    for p, _ in plans[1:]:
+        assert p.variants == p0.variants and p.together == p0.together
+        assert np.array_equal(predict(p, x0, agents[0].tm), X0)
+    assert len({a.tree.fingerprint() for a in agents}) == 1
+    out = run_mission(sc, seed=1, planners="shared")
+    s = out.summary
+    assert s.collisions.obstacle == 0 and s.collisions.inter_robot == 0
+    assert s.mission_complete, s.failure_reason
+    events = [e for _, e in out.agents[0].events]
+    assert any(e.startswith("form-up:") for e in events)
+    assert "form-up done" in events
