@@ -11,11 +11,10 @@ import pytest
 
 from mrptree.agent import EPS_SAMPLE_M, Agent
 from mrptree.mission import TURN_RADIUS_FACTOR, plan_stages
-from mrptree.planning.heuristic import GeodesicHeuristic
+from mrptree.planning.heuristic import GeodesicHeuristic, descent_path
 from mrptree.planning.kernels import expand_segment, start_floors
 from mrptree.scenario import load_scenario
 from mrptree.sim.run import MissionRunner
-from mrptree.planning.heuristic import descent_path
 from mrptree.team import Team
 
 

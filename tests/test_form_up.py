@@ -26,37 +26,40 @@ from mrptree.sim.run import run_mission
 from mrptree.team import Team
 
 
-def _one_car(yaw: float, wall_ahead_m: float | None, goal=(6.0, 16.0)):
-    """One car at (15, 16) in an open 30 x 32 m world, optionally a wall ``wall_ahead_m``
-    in front of it (along +x), the goal to the west."""
+def _two_cars(yaw: float, wall_ahead_m: float | None, goal=(6.0, 18.0)):
+    """Two cars in an open 30 x 32 m world, the goal to the west: ``ugv0`` at (15, 16)
+    facing ``yaw``, optionally a wall ``wall_ahead_m`` ahead of it along +x; ``ugv1`` 4 m
+    north of it facing the goal."""
     obstacles = []
     if wall_ahead_m is not None:
         x = 15.0 + wall_ahead_m
         obstacles.append({"min_m": [x, 8.0, 0.0], "max_m": [x + 1.0, 24.0, 3.0]})
+    robots = [
+        {"name": "ugv0", "type": "ugv", "group": "ground", "start": [15.0, 16.0], "yaw_rad": yaw},
+        {
+            "name": "ugv1",
+            "type": "ugv",
+            "group": "ground",
+            "start": [15.0, 20.0],
+            "yaw_rad": math.pi,
+        },
+    ]
     return parse_scenario(
         {
-            "name": "one-car",
+            "name": "two-cars",
             "seed": 3,
             "workspace": {"size_m": [30.0, 32.0, 5.0], "obstacles": obstacles},
             "noise": {"profile": "none"},
             "planner": {"initial_samples": 0},
-            "groups": [{"name": "ground", "type": "ugv", "formation": "circle", "radius_m": 1.0}],
-            "robots": [
-                {
-                    "name": "ugv0",
-                    "type": "ugv",
-                    "group": "ground",
-                    "start": [15.0, 16.0],
-                    "yaw_rad": yaw,
-                }
-            ],
+            "groups": [{"name": "ground", "type": "ugv", "formation": "circle", "radius_m": 2.0}],
+            "robots": robots,
             "mission": {
                 "stages": [
                     {
                         "name": "go",
                         "groups": ["ground"],
                         "formation": "separate",
-                        "goal": {"center_m": list(goal), "radius_m": 3.0},
+                        "goal": {"center_m": list(goal), "radius_m": 4.0},
                     }
                 ]
             },
@@ -78,36 +81,41 @@ def _plan(sc):
 
 @pytest.mark.timeout(120)
 def test_departure_heading_points_down_the_descent_toward_the_goal():
-    a, heading, _, _ = _plan(_one_car(0.0, None))
+    _, heading, _, _ = _plan(_two_cars(0.0, None))
     assert abs(wrap(heading - math.pi)) < 0.2  # the goal is due west, nothing in the way
 
 
 @pytest.mark.timeout(120)
 def test_a_car_facing_a_wall_turns_in_place_to_face_the_goal_behind_it():
-    """Facing the wall 1.6 m ahead (its planning radius is 1.05 m), the goal behind it:
-    the car turns round within a few metres of where it stands, never closer to the wall
-    than its margin, and ends stopped, facing the departure heading."""
-    a, heading, x0, p = _plan(_one_car(0.0, 1.6))
+    """Facing the wall 1.6 m ahead (its planning radius is 1.05 m), the goal behind it,
+    beside a car that faces the goal: it turns round within a few metres of where it
+    stands, never closer to the wall or the other car than their margins, and ends
+    stopped, facing the departure heading."""
+    a, heading, x0, p = _plan(_two_cars(0.0, 1.6))
     assert p is not None and p.cars == (0,)
     X = predict(p, x0, a.tm)
     assert X is not None and abs(X.shape[0] * a.cycle_s - p.duration_s) < 1e-9
     yaw_end = X[-1, 3]
     assert abs(wrap(yaw_end - heading)) <= ALIGNED_RAD + 0.02
     assert abs(X[-1, 2]) < 0.05  # stopped
-    assert np.max(np.hypot(X[:, 0] - 15.0, X[:, 1] - 16.0)) < 3.5
+    base = 0
+    assert np.max(np.hypot(X[:, base] - 15.0, X[:, base + 1] - 16.0)) < 3.5
+    assert np.all(X[:, 5:7] == x0[5:7])  # the other car, already facing its way, holds
     # it backed up at some point (the wall leaves no room for a U-turn ahead of it)
     assert np.min(X[:, 2]) < -0.1
-    # every state of the plan keeps the car's clearance (slack >= 0: outside its margin)
-    posA, posG, slack = np.empty((0, 3)), np.empty((1, 2)), np.empty(4)
+    # every state keeps the cars' clearance and their pair distance (slacks >= 0)
+    posA, posG, slack = np.empty((0, 3)), np.empty((2, 2)), np.empty(5)
     for x in X:
-        team_slack(x, 0, 1, a.tm, posA, posG, slack)
-        assert slack[0] >= 0.0
+        team_slack(x, 0, 2, a.tm, posA, posG, slack)
+        assert np.all(slack >= 0.0)
 
 
 @pytest.mark.timeout(120)
-def test_no_form_up_for_a_car_already_facing_its_way():
-    _, heading, _, p = _plan(_one_car(math.pi + 0.5 * TRIGGER_RAD, None))
-    assert p is None
+def test_a_form_up_only_for_a_car_that_faces_well_off_its_way():
+    _, heading, _, p = _plan(_two_cars(math.pi + 0.5 * TRIGGER_RAD, None))
+    assert abs(wrap(heading - math.pi)) < 0.2 and p is None
+    _, _, _, p = _plan(_two_cars(math.pi + 1.2 * TRIGGER_RAD, None))
+    assert p is not None and p.cars == (0,)
 
 
 @pytest.mark.timeout(120)
@@ -138,7 +146,7 @@ def test_every_agent_plans_the_same_form_up_and_the_cars_turn_before_departing()
     X0 = predict(p0, x0, agents[0].tm)
     assert X0 is not None
     for p, _ in plans[1:]:
-        assert p.variants == p0.variants and p.together == p0.together
+        assert p.waves == p0.waves
         assert np.array_equal(predict(p, x0, agents[0].tm), X0)
     assert len({a.tree.fingerprint() for a in agents}) == 1
     out = run_mission(sc, seed=1, planners="shared")

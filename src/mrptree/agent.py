@@ -106,6 +106,8 @@ class CycleResult:
     expand_ms: float = 0.0
     events: list[str] = field(default_factory=list)
     k_clamped: bool = False
+    forming_up: bool = False
+    """Whether this cycle's references are a form-up's (:meth:`Agent._plan_form_up`)."""
     """Whether ``min_j k^j`` was below the root's k and k_team was raised to it."""
 
 
@@ -466,12 +468,11 @@ class Agent:
             return
         self.form_up = (plan, tick)
         self.form_ups += 1
-        how = "together" if plan.together else "one at a time"
         self.events.append(
             (
                 tick,
                 f"form-up: {len(plan.cars)} car(s) turn to {math.degrees(plan.heading):.0f} deg"
-                f" {how}, {plan.duration_s:.1f} s",
+                f" in {len(plan.waves)} wave(s), {plan.duration_s:.1f} s",
             )
         )
 
@@ -865,6 +866,7 @@ class Agent:
             expand_ms=1e3 * (t2 - t1),
             events=events,
             k_clamped=clamped,
+            forming_up=self.form_up is not None,
         )
 
     def _communicate(self, tick: int, k_others: list[int], events: list[str]) -> tuple[int, bool]:

@@ -177,7 +177,8 @@ class ProgressWatch:
     differ by a tick; the first agent that ends tells the others,
     :mod:`mrptree.net.agent_proc`).
 
-    A *phase* is a stage, plus the wait for every robot after the plan has arrived; a new
+    A *phase* is a stage, the cars' form-up at its beginning (:mod:`mrptree.planning.formup`),
+    and the wait for every robot after the plan has arrived; a new
     phase (and a change of the team) restarts the clock. The team makes progress when the
     value falls ``min_gain_m`` below its value at the last progress (never while the
     geodesic field has no free path from the root to the goal: a team creeping toward a
@@ -204,7 +205,7 @@ class ProgressWatch:
             None if self.stall_s is None else max(1, round(self.stall_s / self.cycle_s))
         )
         self.min_gain = float(min_gain_m)
-        self.phase: tuple[int, bool] | None = None
+        self.phase: tuple[int, bool, bool] | None = None
         """(stage index, plan arrived) of the last observation."""
         self.last = math.inf
         self.best = math.inf
@@ -220,9 +221,13 @@ class ProgressWatch:
         """Restart the clock at the next observation (e.g. the team changed)."""
         self.phase = None
 
-    def observe(self, tick: int, stage: int, arrived: bool, to_go: float) -> bool:
-        """The value of ``tick``; True when the team has made no progress for ``stall_s``."""
-        phase = (int(stage), bool(arrived))
+    def observe(
+        self, tick: int, stage: int, arrived: bool, to_go: float, forming_up: bool = False
+    ) -> bool:
+        """The value of ``tick``; True when the team has made no progress for ``stall_s``
+        (``forming_up``: the cars turn in place before the stage's formation departs, a
+        phase of its own)."""
+        phase = (int(stage), bool(arrived), bool(forming_up))
         v = float(to_go)
         self.last = v
         if phase != self.phase:
@@ -249,7 +254,7 @@ class ProgressWatch:
         return True
 
     def _goal(self) -> str:
-        si, arrived = self.phase if self.phase is not None else (0, False)
+        si, arrived, _ = self.phase if self.phase is not None else (0, False, False)
         name = self.names[si]
         return f"stage {name!r} goal region (every robot)" if arrived else f"stage {name!r} goal"
 
@@ -273,7 +278,7 @@ class ProgressWatch:
                 f"stalled: no progress toward {self._goal()} for {self.stall_s or 0.0:.1f} s "
                 f"(best {_to_go(self.best)}{at})"
             )
-        si, arrived = self.phase if self.phase is not None else (0, False)
+        si, arrived, _ = self.phase if self.phase is not None else (0, False, False)
         if math.isinf(self.last):
             where = "before the first tick"
         elif arrived:
@@ -534,7 +539,7 @@ class TickCore:
             stalled = self.progress.block(tick, agent.blocked)
         else:
             stalled = not complete and self.progress.observe(
-                tick, res.stage, res.arrived, self._to_go(res.arrived, seen)
+                tick, res.stage, res.arrived, self._to_go(res.arrived, seen), res.forming_up
             )
         if self.snapshots is not None:
             self.snapshots.after_cycle(tick, res.stage)

@@ -5,9 +5,10 @@ A ground formation moves along one heading (the Dubins-like centre of
 wall, nosed into a corner, across the direction of travel) can follow their slots only
 by backing up all the way (slower than the formation) or by swinging wide through their
 neighbours, and in a tight start the tree finds no path at all: the team stalls. So
-before such a formation departs, every car more than :data:`TURN_TOLERANCE_RAD` off the
-*departure heading* (the first :data:`DEPART_LOOK_M` of the cost-to-go's descent from
-the formation centre toward the goal) turns in place with a multi-point turn: arcs
+when a stage's cars face more than :data:`TRIGGER_RAD` apart as it begins, every car
+more than :data:`TURN_TOLERANCE_RAD` off the *departure heading* (the first
+:data:`DEPART_LOOK_M` of the cost-to-go's descent from the formation centre toward the
+goal) first turns in place with a multi-point turn: arcs
 forward and backing up, alternately, each steered so that it turns the car the same
 way (forward with the wheels toward the turn, backing up with them away from it), until
 it faces the departure heading; then it brakes where it is. The UAVs of the stage hover
@@ -23,8 +24,10 @@ feasibility test of every step (:func:`mrptree.planning.kernels.team_cycle`, aga
 the floors of the start, so a constraint already inside its margin may only move away):
 every robot computes the same form-up. For every car the variants (turn direction,
 which way the first arc goes, arc length) are tried and the quickest feasible one is
-kept; the cars turn together when that is feasible, otherwise one at a time. When some
-car cannot turn at all, there is no form-up (the tree plans from where the cars are).
+kept; the cars turn in *waves*: the first car that can turn, with every further car
+whose turn stays feasible beside the wave's, then the next wave from where that one left
+the team. When some car cannot turn at all, there is no form-up (the tree plans from
+where the cars are).
 """
 
 from __future__ import annotations
@@ -39,7 +42,8 @@ from mrptree.planning.kdata import TeamKernel
 from mrptree.planning.kernels import ratchet_ok, ref_slack, start_floors, team_cycle
 
 TRIGGER_RAD = math.radians(60.0)
-"""A form-up is planned when some car of the stage is this far off the departure heading."""
+"""A form-up is planned when two cars of the stage face more than this apart (cars that
+all face one way move as a formation: it turns or backs up as a whole)."""
 
 TURN_TOLERANCE_RAD = math.radians(20.0)
 """Cars this far off the departure heading turn (the others only hold)."""
@@ -83,6 +87,11 @@ in this long (positions, not the measured speed, whose error is a slow bias)."""
 
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
+
+
+def heading_spread(yaw: list[float]) -> float:
+    """The largest angle between two of the headings ``yaw`` (rad, in [0, pi])."""
+    return max((abs(wrap(a - b)) for a in yaw for b in yaw), default=0.0)
 
 
 def departure_heading(cost: EuclideanHeuristic, c: np.ndarray) -> float | None:
@@ -182,28 +191,28 @@ class _Turn:
 
 
 class FormUp:
-    """A form-up: the cars' turns (their variants fixed when it was planned), together or
-    one at a time; :meth:`refs` gives the stage's references of a cycle from the team
-    state, so the turns run in feedback on whatever state they are given."""
+    """A form-up: the cars' turns (their variants fixed when it was planned) in *waves*,
+    the cars of a wave together, a wave once the one before it is done; :meth:`refs` gives
+    the stage's references of a cycle from the team state, so the turns run in feedback
+    on whatever state they are given."""
 
     def __init__(
         self,
         heading: float,
-        variants: list[tuple[int, tuple[int, bool, float, float]]],
-        together: bool,
+        waves: list[list[tuple[int, Variant]]],
         nA: int,
         nG: int,
         cycle_s: float,
     ) -> None:
         self.heading = heading
-        self.variants = variants
-        self.cars = tuple(i for i, _ in variants)
-        self.together = together
+        self.waves = waves
+        self.cars = tuple(i for w in waves for i, _ in w)
         self.nA = nA
         self.nG = nG
         self.cycle_s = cycle_s
-        self.turns = {i: _Turn(heading, *v, cycle_s) for i, v in variants}
+        self.turns = {i: _Turn(heading, *v, cycle_s) for w in waves for i, v in w}
         self.q = 0
+        """The wave under way."""
         self.refA: np.ndarray | None = None
         self.holdG: np.ndarray | None = None
         self.duration_s = 0.0
@@ -211,7 +220,7 @@ class FormUp:
 
     def fresh(self) -> FormUp:
         """This form-up from its beginning."""
-        f = FormUp(self.heading, self.variants, self.together, self.nA, self.nG, self.cycle_s)
+        f = FormUp(self.heading, self.waves, self.nA, self.nG, self.cycle_s)
         f.duration_s = self.duration_s
         return f
 
@@ -237,10 +246,10 @@ class FormUp:
             return self.refA, self.holdG.copy()
         assert self.holdG is not None
         refG = self.holdG.copy()
-        moving = self.cars if self.together else self.cars[: self.q + 1]
-        for i in moving:
-            refG[i] = self.turns[i].ref(x[base + 5 * i : base + 5 * i + 5])
-        if not self.together and self.q < len(self.cars) and self.turns[self.cars[self.q]].done:
+        for w in self.waves[: self.q + 1]:
+            for i, _ in w:
+                refG[i] = self.turns[i].ref(x[base + 5 * i : base + 5 * i + 5])
+        if self.q < len(self.waves) and all(self.turns[i].done for i, _ in self.waves[self.q]):
             self.q += 1
         return self.refA, refG
 
@@ -319,6 +328,10 @@ def lookahead_refs(
     return refsA, refsG
 
 
+Variant = tuple[int, bool, float, float]
+"""(turn direction: +1 counter-clockwise, first arc forward, arc length m, arc radius m)."""
+
+
 def _variants(err: float) -> list[tuple[int, bool, float]]:
     """(direction, forward first, arc length) in order of preference: the shorter way
     round first, then the longer arcs, forward first."""
@@ -338,14 +351,16 @@ def plan_form_up(
     cycle_s: float,
 ) -> FormUp | None:
     """The form-up of the stage's team at flat state ``x0`` (its UAVs then its cars) to
-    ``heading``, or None when no car needs it (none is :data:`TRIGGER_RAD` off) or some
-    car that should turn cannot (see the module's description). ``turn_radii`` are the
+    ``heading``, or None when the cars need none (no two face more than
+    :data:`TRIGGER_RAD` apart) or some car that should turn cannot (see the module's
+    description). ``turn_radii`` are the
     cars' minimum turning radii. The form-up returned is at its beginning; its
     ``duration_s`` is how long it took on the planner's model."""
     base = 12 * nA
-    err = [wrap(heading - float(x0[base + 5 * i + 3])) for i in range(nG)]
-    if not any(abs(e) > TRIGGER_RAD for e in err):
+    yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
+    if heading_spread(yaw) <= TRIGGER_RAD:
         return None
+    err = [wrap(heading - y) for y in yaw]
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
     max_ticks = int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * len(cars) / cycle_s))
     holdA = np.array(
@@ -364,36 +379,40 @@ def plan_form_up(
         best = None
         for d, fwd, arc in _variants(e):
             v = (d, fwd, arc, r)
-            sim = _simulate(FormUp(heading, [(i, v)], True, nA, nG, cycle_s), x, fl, tm, max_ticks)
+            sim = _simulate(FormUp(heading, [[(i, v)]], nA, nG, cycle_s), x, fl, tm, max_ticks)
             if sim is not None and (best is None or sim[0].shape[0] < best[1][0].shape[0]):
                 best = (v, sim)
         return best
 
-    solo = {}
-    for i in cars:
-        b = best_turn(x0, floors, i)
-        if b is None:
-            return None
-        solo[i] = b
-    if len(cars) > 1:
-        fu = FormUp(heading, [(i, solo[i][0]) for i in cars], True, nA, nG, cycle_s)
-        sim = _simulate(fu, x0, floors, tm, max_ticks)
-        if sim is not None:
-            out = fu.fresh()
-            out.duration_s = sim[0].shape[0] * cycle_s
-            return out
-    # one at a time, in the order of the stage's cars, each from where the others left it
-    variants = []
+    # waves: the first car that can turn, then every further car whose turn stays
+    # feasible with the wave's (together, from where the waves before left the team)
+    waves: list[list[tuple[int, Variant]]] = []
     x, fl = x0, floors
     ticks = 0
-    for q, i in enumerate(cars):
-        b = solo[i] if q == 0 else best_turn(x, fl, i)
-        if b is None:
-            return None
-        variants.append((i, b[0]))
-        states, fl = b[1]
+    left = list(cars)
+    while left:
+        wave: list[tuple[int, Variant]] = []
+        sim = None
+        for i in list(left):
+            b = best_turn(x, fl, i)
+            if b is None:
+                continue
+            if not wave:
+                wave, sim = [(i, b[0])], b[1]
+                continue
+            trial = _simulate(
+                FormUp(heading, [[*wave, (i, b[0])]], nA, nG, cycle_s), x, fl, tm, max_ticks
+            )
+            if trial is not None:
+                wave.append((i, b[0]))
+                sim = trial
+        if not wave or sim is None:
+            return None  # some car cannot turn from where the others leave it
+        waves.append(wave)
+        states, fl = sim
         ticks += states.shape[0]
         x = states[-1]
-    out = FormUp(heading, variants, False, nA, nG, cycle_s)
+        left = [i for i in left if i not in {j for j, _ in wave}]
+    out = FormUp(heading, waves, nA, nG, cycle_s)
     out.duration_s = ticks * cycle_s
     return out
