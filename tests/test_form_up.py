@@ -156,3 +156,26 @@ def test_every_agent_plans_the_same_form_up_and_the_cars_turn_before_departing()
     events = [e for _, e in out.agents[0].events]
     assert any(e.startswith("form-up:") for e in events)
     assert "form-up done" in events
+
+
+@pytest.mark.timeout(120)
+def test_a_stage_switch_plans_the_form_up_from_the_holds_of_cars_parked_since_the_start(sar1):
+    """At a stage switch the robots that were not in the tree are fitted from their hold
+    references (``[x, y, psi]`` of a parked car): the form-up planned from them is the one
+    planned from the cars' states at rest (the bundled team, its cars parked at headings
+    90 degrees apart, the UAV's search stage first)."""
+    d = sar1.model_dump()
+    for r, yaw in zip(
+        (r for r in d["robots"] if r["type"] == "ugv"), (0.0, 1.57, 3.14, -1.57), strict=True
+    ):
+        r["yaw_rad"] = yaw
+    sc = parse_scenario(d, "<test>")
+    a = Agent(Team(sc), None)
+    assert a.form_up is None  # the search stage has no cars
+    holds = [Team.safety_reference(x) for x in a._x0]
+    a._enter_stage(1, a._x0, tick=0, fit_x=holds)
+    from_holds = a.form_up
+    a._enter_stage(1, a._x0, tick=0, fit_x=a._x0)
+    from_states = a.form_up
+    assert from_holds is not None and from_states is not None
+    assert from_holds[0].waves == from_states[0].waves

@@ -143,6 +143,20 @@ BLOCKED_SEARCH_M = 5.0
 path to the goal (a formation starting inside its margins may first move this far)."""
 
 
+def _at_rest(x: np.ndarray) -> np.ndarray:
+    """A robot's state, or the state at rest of a hold reference (a robot held since its
+    start: ``[x, y, z, psi]`` of a UAV, ``[x, y, psi]`` of a UGV, see
+    :meth:`mrptree.team.Team.safety_reference`)."""
+    if x.shape[0] == 4:
+        out = np.zeros(12)
+        out[:3] = x[:3]
+        out[8] = x[3]
+        return out
+    if x.shape[0] == 3:
+        return np.array([x[0], x[1], 0.0, x[2], 0.0])
+    return x
+
+
 class ShapeCostToGo(EuclideanHeuristic):
     """Cost-to-go of a morphing formation (:meth:`mrptree.formation.Formation.morphing`):
     the centre's, plus how far the slots' shape at ``lam`` sticks out of the goal region
@@ -461,8 +475,9 @@ class Agent:
         if heading is None:
             return
         radii = np.array([self.team.params[t].min_turning_radius_m for t in st.activeG])
+        states = [_at_rest(np.asarray(x, dtype=np.float64)) for x in team_x]
         plan = plan_form_up(
-            self._pack(team_x), st.activeA.size, nG, self.tm, heading, radii, self.cycle_s
+            self._pack(states), st.activeA.size, nG, self.tm, heading, radii, self.cycle_s
         )
         if plan is None:
             return
