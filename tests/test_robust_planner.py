@@ -339,26 +339,23 @@ def test_a_pair_below_the_hard_floor_may_only_move_away():
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("carry_on", [True, False])
-@pytest.mark.parametrize("start", [1.65, 1.45])
-def test_lazy_checks_hold_a_closing_pair_to_where_it_was(carry_on, start):
-    """Two parked cars inside their 1.8 m margin (1.65 m apart, or 1.45 m: below the
-    hard floor rho + 0.3 m) measured 1 cm closer every cycle, references where they
-    stand: no single check sees the pair close (the cars are parked), but the floors the
-    checks carry fail it once it is the ratchet tolerance (below the hard floor: the
-    carry tolerance) closer than where it went inside; checks that start afresh from each
+def test_lazy_checks_hold_a_closing_pair_to_where_it_was(carry_on):
+    """Two parked cars 1.65 m apart (inside their 1.8 m margin) measured 1 cm closer every
+    cycle, references where they stand: no single check sees the pair close (the cars
+    are parked), but once below the hard floor (rho + 0.3 m) the floors the checks
+    carry fail it within the carry tolerance; checks that start afresh from each
     measurement (the mutation) pass it all the way down, through rho."""
-    a = _floors_case(start)
+    a = _floors_case(1.65)
     st = a.stage
     nA, nG = st.activeA.size, st.activeG.size
     c = a.team.scenario.constraints
     hard_sep = c.ugv_rho_m + HARD_PAIR_CLEARANCE_M
-    tol = RATCHET_TOLERANCE_M if start > hard_sep else CHECK_CARRY_TOLERANCE_M
     x0 = [x.copy() for x in a._x0]
     mid = 0.5 * (x0[0][:2] + x0[1][:2])
     carry = np.full(nA + nG + 3, -np.inf)
     failed_at = None
     for step in range(60):
-        sep = start - 0.01 * step
+        sep = 1.65 - 0.01 * step
         meas = [x.copy() for x in x0]
         meas[0][:2] = mid - np.array([sep / 2, 0.0])
         meas[1][:2] = mid + np.array([sep / 2, 0.0])
@@ -376,9 +373,9 @@ def test_lazy_checks_hold_a_closing_pair_to_where_it_was(carry_on, start):
             break
     if carry_on:
         assert failed_at is not None
-        assert start - tol - 0.011 <= failed_at < start - tol
+        assert hard_sep - CHECK_CARRY_TOLERANCE_M - 0.021 <= failed_at < hard_sep
     else:
-        assert failed_at is None  # 60 cm closer: through rho = 1.2 m
+        assert failed_at is None  # down to 1.06 m < rho = 1.2 m
 
 
 # -- after the plan has ended ------------------------------------------------------------

@@ -629,16 +629,14 @@ def check_path(
 
     Returns the index of the first infeasible step, or ``n_steps`` if all are feasible.
     Floors start from the measured state and the root's references
-    (:func:`start_floors`). A constraint measured inside its margin is held, across
-    cycles as within one, to the best slack it has had since it went inside, less
-    :data:`RATCHET_TOLERANCE_M` (the tree's own rule), or less
-    :data:`CHECK_CARRY_TOLERANCE_M` below its hard floor (a pair closer than
-    rho + :data:`HARD_PAIR_CLEARANCE_M`, a body closer than :data:`HARD_CLEARANCE_M` to
-    an obstacle): ``carry`` (nA + nG + 3,) keeps those floors between calls (updated in
-    place; a constraint met again clears its entry). With floors fresh from each
-    measurement, a pair that closes slower than the check can see, a few cm per second
-    (the team drifting off its plan), passes every check while it closes: from its
-    margin down to its hard floor, and below that down to contact.
+    (:func:`start_floors`). A constraint measured below its hard floor (a pair closer
+    than rho + :data:`HARD_PAIR_CLEARANCE_M`, a body closer than
+    :data:`HARD_CLEARANCE_M` to an obstacle) is held, across cycles as within one, to
+    the best slack it has had since it went below, less :data:`CHECK_CARRY_TOLERANCE_M`:
+    ``carry`` (nA + nG + 3,) keeps those floors between calls (updated in place; a
+    constraint back at its hard floor clears its entry). With floors fresh from each
+    measurement, a pair that closes slower than the check can see, a few cm per second,
+    passes every check while it closes, down to contact.
     The check asks whether the path is still feasible from where the team is; the path's
     own nodes keep the tree's floors.
     """
@@ -656,16 +654,12 @@ def check_path(
     for i in range(floor.shape[0]):
         floor[i] = _first_floor(floor[i], hard[i], RATCHET_TOLERANCE_M)
     for i in range(nS):
-        if floor[i] >= 0.0:
-            carry[i] = -np.inf  # met: the ordinary constraint holds it
+        if floor[i] >= hard[i]:
+            carry[i] = -np.inf  # at or above its hard floor: the fresh floor holds it there
             continue
-        # inside its margin: it may only move away from the best it has been since it
-        # went inside, less the ratchet tolerance (below its hard floor, where the fresh
-        # floor is its slack, less CHECK_CARRY_TOLERANCE_M)
-        if floor[i] > hard[i]:
-            c = floor[i]  # the fresh floor: its slack less the ratchet tolerance
-        else:
-            c = floor[i] - CHECK_CARRY_TOLERANCE_M
+        # below the hard floor (its fresh floor is its slack): it may only move away
+        # from the best it has been since it went below
+        c = floor[i] - CHECK_CARRY_TOLERANCE_M
         if c > carry[i]:
             carry[i] = c
         if carry[i] > floor[i]:
