@@ -28,6 +28,12 @@ One cycle (:meth:`Agent.cycle`), each step a method:
    first node of P and the rest of the tree is pruned;
 7. expansion (Alg. 1, :meth:`Agent.expand`) of ``budget`` samples
    k_team+1 .. k_team+budget.
+
+When a stage begins with its cars facing more than 60 degrees apart, steps 3-7 give way
+to a *form-up* (:mod:`mrptree.planning.formup`, :meth:`Agent._form_up_step`): the cars
+turn in place to the departure heading, checked like a path (the lazy check) and with
+the tree rooted where it leads each cycle, as at a safety action; then the stage is
+entered again from where the team stands.
 """
 
 from __future__ import annotations
@@ -106,9 +112,9 @@ class CycleResult:
     expand_ms: float = 0.0
     events: list[str] = field(default_factory=list)
     k_clamped: bool = False
+    """Whether ``min_j k^j`` was below the root's k and k_team was raised to it."""
     forming_up: bool = False
     """Whether this cycle's references are a form-up's (:meth:`Agent._plan_form_up`)."""
-    """Whether ``min_j k^j`` was below the root's k and k_team was raised to it."""
 
 
 @dataclass
