@@ -235,12 +235,7 @@ class FormUp:
         nA, nG = self.nA, self.nG
         base = 12 * nA
         if self.refA is None:
-            self.refA = np.array(
-                [[x[12 * i], x[12 * i + 1], x[12 * i + 2], x[12 * i + 8]] for i in range(nA)]
-            ).reshape(nA, 4)
-            self.holdG = np.array(
-                [[x[base + 5 * i], x[base + 5 * i + 1], x[base + 5 * i + 3]] for i in range(nG)]
-            ).reshape(nG, 3)
+            self.refA, self.holdG = _holds(x, nA, nG)
             # the first cycle holds: a parked car takes its first reference as where it is
             # parked (:class:`mrptree.sim.world_sim.WorldSim`) and starts at the next one
             return self.refA, self.holdG.copy()
@@ -252,6 +247,31 @@ class FormUp:
         if self.q < len(self.waves) and all(self.turns[i].done for i, _ in self.waves[self.q]):
             self.q += 1
         return self.refA, refG
+
+
+def _holds(x: np.ndarray, nA: int, nG: int) -> tuple[np.ndarray, np.ndarray]:
+    """The hold references of the team state ``x`` (flat): the UAVs' ``[x, y, z, psi]``
+    (nA, 4), the cars' ``[x, y, psi]`` (nG, 3)."""
+    base = 12 * nA
+    holdA = np.array(
+        [[x[12 * i], x[12 * i + 1], x[12 * i + 2], x[12 * i + 8]] for i in range(nA)]
+    ).reshape(nA, 4)
+    holdG = np.array(
+        [[x[base + 5 * i], x[base + 5 * i + 1], x[base + 5 * i + 3]] for i in range(nG)]
+    ).reshape(nG, 3)
+    return holdA, holdG
+
+
+def _start_floors(x0: np.ndarray, nA: int, nG: int, tm: TeamKernel) -> np.ndarray:
+    """The floors of a form-up from ``x0`` (:func:`start_floors`, references the holds)."""
+    floors = np.empty(2 * (nA + nG) + 3)
+    holdA, holdG = _holds(x0, nA, nG)
+    start_floors(x0, holdA, holdG, nA, nG, tm, floors)
+    return floors
+
+
+def _max_ticks(n_cars: int, cycle_s: float) -> int:
+    return int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * max(n_cars, 1) / cycle_s))
 
 
 def _simulate(
@@ -291,19 +311,8 @@ def _simulate(
 def predict(fu: FormUp, x0: np.ndarray, tm: TeamKernel) -> np.ndarray | None:
     """The team states (T, nx) of the form-up ``fu`` run from its beginning at ``x0`` on
     the planner's model, checked against the floors of ``x0`` (None: infeasible)."""
-    f = fu.fresh()
-    nA, nG = fu.nA, fu.nG
-    base = 12 * nA
-    holdA = np.array(
-        [[x0[12 * i], x0[12 * i + 1], x0[12 * i + 2], x0[12 * i + 8]] for i in range(nA)]
-    )
-    holdG = np.array(
-        [[x0[base + 5 * i], x0[base + 5 * i + 1], x0[base + 5 * i + 3]] for i in range(nG)]
-    )
-    floors = np.empty(2 * (nA + nG) + 3)
-    start_floors(x0, holdA.reshape(nA, 4), holdG.reshape(nG, 3), nA, nG, tm, floors)
-    max_ticks = int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * max(len(fu.cars), 1) / fu.cycle_s))
-    sim = _simulate(f, x0, floors, tm, max_ticks)
+    floors = _start_floors(x0, fu.nA, fu.nG, tm)
+    sim = _simulate(fu.fresh(), x0, floors, tm, _max_ticks(len(fu.cars), fu.cycle_s))
     return None if sim is None else sim[0]
 
 
@@ -362,15 +371,8 @@ def plan_form_up(
         return None
     err = [wrap(heading - y) for y in yaw]
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
-    max_ticks = int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * len(cars) / cycle_s))
-    holdA = np.array(
-        [[x0[12 * i], x0[12 * i + 1], x0[12 * i + 2], x0[12 * i + 8]] for i in range(nA)]
-    )
-    holdG = np.array(
-        [[x0[base + 5 * i], x0[base + 5 * i + 1], x0[base + 5 * i + 3]] for i in range(nG)]
-    )
-    floors = np.empty(2 * (nA + nG) + 3)
-    start_floors(x0, holdA.reshape(nA, 4), holdG.reshape(nG, 3), nA, nG, tm, floors)
+    max_ticks = _max_ticks(len(cars), cycle_s)
+    floors = _start_floors(x0, nA, nG, tm)
 
     def best_turn(x: np.ndarray, fl: np.ndarray, i: int):
         """The quickest feasible variant of car i's turn from x (the others hold)."""
