@@ -476,8 +476,10 @@ class Agent:
         nG = st.activeG.size
         if nG == 0 or st.formation.turn_radius <= 0.0 or tree.hgoal[tree.root] == 0.0:
             return
-        base = self.cost_to_go
-        heading = departure_heading(getattr(base, "base", base), tree.C[tree.root])
+        cost = self.cost_to_go
+        if isinstance(cost, ShapeCostToGo):
+            cost = cost.base  # the centre's cost-to-go (its descent is the way out)
+        heading = departure_heading(cost, tree.C[tree.root])
         if heading is None:
             return
         radii = np.array([self.team.params[t].min_turning_radius_m for t in st.activeG])
@@ -1009,14 +1011,7 @@ class Agent:
             return (*self._safety_action(x_meas, team_x, pred, tick, events), True)
         fu.refs(x_meas)  # the turns go on from the measured state (as the copy did)
         self._safety_refs = None
-        xn = np.empty_like(x_meas)
-        posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
-        floor = np.zeros(st.active.size + 3)
-        team_cycle(x_meas, ra, rg, nA, nG, self.tm, np.zeros(3), False, posA, posG, floor, xn)
-        after = list(team_x)
-        for t, xs in zip(st.active, self._split(xn), strict=True):
-            after[t] = xs
-        self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
+        self._root_where_it_leads(x_meas, ra, rg, team_x, tick)
         return ra, rg, False
 
     def _form_up_over(self, tick: int) -> bool:
@@ -1050,26 +1045,33 @@ class Agent:
         plan faster than the wind lets it fly) metres back along a straight line nobody
         checked.
         """
-        st = self.stage
         self.safety_count += 1
         events.append("safety action")
         ra, rg = self._latched_stop(team_x)
-        xn = np.empty_like(x_meas)
-        posA = np.empty((st.activeA.size, 3))
-        posG = np.empty((st.activeG.size, 2))
-        floor = np.zeros(st.active.size + 3)
         x_from = x_meas
         if self.team.scenario.planner.reset_from == "predicted":
             x_from = self._pack(
                 [p if p is not None else m for p, m in zip(pred, team_x, strict=True)]
             )
+        self._root_where_it_leads(x_from, ra, rg, team_x, tick)
+        return ra, rg
+
+    def _root_where_it_leads(
+        self, x_from: np.ndarray, ra: np.ndarray, rg: np.ndarray, team_x, tick: int
+    ) -> None:
+        """Reset the tree at ``tick + 1`` to where references ``ra``, ``rg`` held for one
+        cycle lead the stage's team from ``x_from`` (no noise, no wind: shared data), with
+        the floors of the node being followed (the safety action, a form-up cycle)."""
+        st = self.stage
         nA, nG = st.activeA.size, st.activeG.size
+        xn = np.empty_like(x_from)
+        posA, posG = np.empty((nA, 3)), np.empty((nG, 2))
+        floor = np.zeros(st.active.size + 3)
         team_cycle(x_from, ra, rg, nA, nG, self.tm, np.zeros(3), False, posA, posG, floor, xn)
         after = list(team_x)
         for t, xs in zip(st.active, self._split(xn), strict=True):
             after[t] = xs
         self._reset_root(after, tick + 1, prev_floors=self.tree.F[self.tree.root].copy())
-        return ra, rg
 
     def _latched_stop(self, team_x: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The safety action's references, latched where the robots were measured when it

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 
 import numpy as np
 
@@ -133,10 +134,14 @@ class _Turn:
         self.point: np.ndarray | None = None
         self.phase_ticks = 0
         self.ticks = 0
-        self.trail: list[tuple[float, float]] = []
+        self.back = int(round(STOP_WINDOW_S / cycle_s))
+        """Cycles in :data:`STOP_WINDOW_S`."""
+        self.trail: deque[tuple[float, float]] = deque(maxlen=self.back + 1)
+        """The car's last positions, :data:`STOP_WINDOW_S` back."""
         self.hold: np.ndarray | None = None
         self.settle = 0
         self.done = False
+        self.timed_out = False
 
     def _arc_point(self, x: np.ndarray) -> np.ndarray:
         psi = float(x[3])
@@ -157,11 +162,10 @@ class _Turn:
     def ref(self, x: np.ndarray) -> np.ndarray:
         """The car's reference this cycle, from its state ``x`` (5,)."""
         self.trail.append((float(x[0]), float(x[1])))
-        back = int(round(STOP_WINDOW_S / self.cycle_s))
         if self.hold is not None:
             self.settle += 1
             t = self.settle * self.cycle_s
-            p0 = self.trail[-1 - back] if len(self.trail) > back else self.trail[0]
+            p0 = self.trail[0]
             still = math.hypot(x[0] - p0[0], x[1] - p0[1]) < ARC_STOPPED_M_S * STOP_WINDOW_S
             self.done = self.done or (t >= SETTLE_S and still) or t >= SETTLE_MAX_S
             return self.hold
@@ -179,8 +183,8 @@ class _Turn:
             t = self.phase_ticks * self.cycle_s
             near = math.hypot(x[0] - self.point[0], x[1] - self.point[1]) < ARC_REACHED_M
             stopped = False
-            if t >= ARC_MIN_S and len(self.trail) > back:
-                p0 = self.trail[-1 - back]
+            if t >= ARC_MIN_S and len(self.trail) > self.back:
+                p0 = self.trail[0]
                 moved = math.hypot(x[0] - p0[0], x[1] - p0[1])
                 stopped = moved < ARC_STOPPED_M_S * STOP_WINDOW_S
             if near or stopped or t >= ARC_MAX_S:
@@ -253,12 +257,8 @@ def _holds(x: np.ndarray, nA: int, nG: int) -> tuple[np.ndarray, np.ndarray]:
     """The hold references of the team state ``x`` (flat): the UAVs' ``[x, y, z, psi]``
     (nA, 4), the cars' ``[x, y, psi]`` (nG, 3)."""
     base = 12 * nA
-    holdA = np.array(
-        [[x[12 * i], x[12 * i + 1], x[12 * i + 2], x[12 * i + 8]] for i in range(nA)]
-    ).reshape(nA, 4)
-    holdG = np.array(
-        [[x[base + 5 * i], x[base + 5 * i + 1], x[base + 5 * i + 3]] for i in range(nG)]
-    ).reshape(nG, 3)
+    holdA = x[:base].reshape(nA, 12)[:, [0, 1, 2, 8]]
+    holdG = x[base : base + 5 * nG].reshape(nG, 5)[:, [0, 1, 3]]
     return holdA, holdG
 
 
@@ -294,7 +294,7 @@ def _simulate(
     states: list[np.ndarray] = []
     for _ in range(max_ticks):
         if fu.done:
-            if any(getattr(t, "timed_out", False) for t in fu.turns.values()):
+            if any(t.timed_out for t in fu.turns.values()):
                 return None
             return np.array(states), np.concatenate([sfloor, rfloor])
         refA, refG = fu.refs(x)
