@@ -46,6 +46,14 @@ TRIGGER_RAD = math.radians(60.0)
 """A form-up is planned when two cars of the stage face more than this apart (cars that
 all face one way move as a formation: it turns or backs up as a whole)."""
 
+REVERSE_RAD = math.radians(120.0)
+"""A form-up is also planned when every car of the stage faces more than this off the
+departure heading: the formation must reverse. A ground formation turns about its
+centre on an arc of its own radius plus the cars' turning radius, which a cluttered
+waypoint rarely leaves room for, and the tree then loops the team round the long way or
+stalls (ugv_only-004 of the robustness study: two cars at a waypoint 120-180 deg from the
+way on, stalled on every seed)."""
+
 TURN_TOLERANCE_RAD = math.radians(20.0)
 """Cars this far off the departure heading turn (the others only hold)."""
 
@@ -361,15 +369,17 @@ def plan_form_up(
 ) -> FormUp | None:
     """The form-up of the stage's team at flat state ``x0`` (its UAVs then its cars) to
     ``heading``, or None when the cars need none (no two face more than
-    :data:`TRIGGER_RAD` apart) or some car that should turn cannot (see the module's
+    :data:`TRIGGER_RAD` apart and some car faces within :data:`REVERSE_RAD` of
+    ``heading``) or some car that should turn cannot (see the module's
     description). ``turn_radii`` are the
     cars' minimum turning radii. The form-up returned is at its beginning; its
     ``duration_s`` is how long it took on the planner's model."""
     base = 12 * nA
     yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
-    if heading_spread(yaw) <= TRIGGER_RAD:
-        return None
     err = [wrap(heading - y) for y in yaw]
+    reverse = min((abs(e) for e in err), default=0.0) > REVERSE_RAD
+    if heading_spread(yaw) <= TRIGGER_RAD and not reverse:
+        return None
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
     max_ticks = _max_ticks(len(cars), cycle_s)
     floors = _start_floors(x0, nA, nG, tm)
