@@ -348,6 +348,19 @@ class Agent:
                 best = tree.best_node_of_largest_branch(w)
         return tree.path_to(best)
 
+    def plan_to_go(self) -> float:
+        """How far the tree's quickest way into the stage goal still has to go (m): the
+        formation's speed times the ticks from the root to the earliest node in the goal
+        region; inf when no node is in it. Shared data (the tree): every agent gets the
+        same value (:class:`mrptree.tick.ProgressWatch`)."""
+        tree = self.tree
+        n = tree.n
+        at_goal = tree.alive[:n] & (tree.hgoal[:n] == 0.0)
+        if not at_goal.any():
+            return math.inf
+        ticks = int(tree.tick[:n][at_goal].min()) - int(tree.tick[tree.root])
+        return self.stage.formation.speed * self.cycle_s * max(ticks, 0)
+
     def _stuck(self) -> bool:
         """Whether the root's cost-to-go has not fallen by :data:`STUCK_PROGRESS_M` for
         :data:`STUCK_AFTER_S` (the tree's own data: every agent decides alike)."""

@@ -182,8 +182,13 @@ class ProgressWatch:
     phase (and a change of the team) restarts the clock. The team makes progress when the
     value falls ``min_gain_m`` below its value at the last progress (never while the
     geodesic field has no free path from the root to the goal: a team creeping toward a
-    walled-off goal makes no progress); a phase without progress for ``stall_s`` is a
-    stall (``stall_s`` None or 0: never).
+    walled-off goal makes no progress), or when the tree has a way into the stage goal and
+    that way has become ``min_gain_m`` shorter than at the last such progress (the
+    formation's speed times its ticks, :meth:`mrptree.agent.Agent.plan_to_go`; shared data
+    too): a car formation that must reverse at a waypoint drives the long way round a loop
+    first, away from the goal, and is not stalled while it follows it (ugv_only-005 of the
+    robustness study was stopped 17 s short of its goal after a 60 s loop). A phase without
+    progress for ``stall_s`` is a stall (``stall_s`` None or 0: never).
 
     Parameters
     ----------
@@ -211,6 +216,8 @@ class ProgressWatch:
         self.best = math.inf
         """The smallest value of the current phase."""
         self._anchor = math.inf
+        self._plan_anchor = math.inf
+        """The way into the goal at the last progress along it (``plan_to_go``)."""
         self._anchor_tick = -1
         self.stalled_at: int | None = None
         """The first tick a stall was decided at (None: no stall)."""
@@ -222,23 +229,39 @@ class ProgressWatch:
         self.phase = None
 
     def observe(
-        self, tick: int, stage: int, arrived: bool, to_go: float, forming_up: bool = False
+        self,
+        tick: int,
+        stage: int,
+        arrived: bool,
+        to_go: float,
+        forming_up: bool = False,
+        plan_to_go: float = math.inf,
     ) -> bool:
         """The value of ``tick``; True when the team has made no progress for ``stall_s``
         (``forming_up``: the cars turn in place before the stage's formation departs, a
-        phase of its own)."""
+        phase of its own; ``plan_to_go``: how far the tree's way into the stage goal still
+        has to go, inf when it has none, ``mrptree.agent.Agent.plan_to_go``)."""
         phase = (int(stage), bool(arrived), bool(forming_up))
         v = float(to_go)
+        p = float(plan_to_go)
         self.last = v
         if phase != self.phase:
             self.phase = phase
             self.best = self._anchor = v
+            self._plan_anchor = p
             self._anchor_tick = tick
             return False
         self.best = min(self.best, v)
         if v <= self._anchor - self.min_gain and v < _NO_FREE_PATH:
             # (creeping toward a goal the formation has no free path to is no progress)
             self._anchor, self._anchor_tick = v, tick
+        if p < self._plan_anchor:
+            # the way into the goal got shorter: progress when by min_gain (the first way
+            # found is none: it only sets the mark)
+            if p <= self._plan_anchor - self.min_gain:
+                self._anchor_tick = tick
+            if p <= self._plan_anchor - self.min_gain or math.isinf(self._plan_anchor):
+                self._plan_anchor = p
         if self.stall_ticks is not None and tick - self._anchor_tick >= self.stall_ticks:
             if self.stalled_at is None:
                 self.stalled_at = tick
@@ -539,7 +562,12 @@ class TickCore:
             stalled = self.progress.block(tick, agent.blocked)
         else:
             stalled = not complete and self.progress.observe(
-                tick, res.stage, res.arrived, self._to_go(res.arrived, seen), res.forming_up
+                tick,
+                res.stage,
+                res.arrived,
+                self._to_go(res.arrived, seen),
+                res.forming_up,
+                math.inf if res.arrived else agent.plan_to_go(),
             )
         if self.snapshots is not None:
             self.snapshots.after_cycle(tick, res.stage)

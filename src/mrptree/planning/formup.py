@@ -52,7 +52,17 @@ departure heading: the formation must reverse. A ground formation turns about it
 centre on an arc of its own radius plus the cars' turning radius, which a cluttered
 waypoint rarely leaves room for, and the tree then loops the team round the long way or
 stalls (ugv_only-004 of the robustness study: two cars at a waypoint 120-180 deg from the
-way on, stalled on every seed)."""
+way on, stalled on every seed). Such a form-up is planned with margins
+:data:`PLAN_BUFFER_M` wider (the formation has another way out, the long one round)."""
+
+PLAN_BUFFER_M = 0.15
+"""A reversing form-up (:data:`REVERSE_RAD`) is planned with every obstacle and pair
+margin this much wider than the ones it is checked against when it is followed. It runs
+in feedback on measured states, and a plan that grazes a margin (the quickest turn often
+does) fails the lazy check on the first measurement a few cm off it: six cars in a
+2.3 m hexagon with 3 m turning radii (ugv_only-005) then stopped twice and left the
+formation turned half-way, worse off than the loop the tree would have driven. A form-up
+of cars facing apart is planned without it: that formation cannot move otherwise."""
 
 TURN_TOLERANCE_RAD = math.radians(20.0)
 """Cars this far off the departure heading turn (the others only hold)."""
@@ -278,6 +288,23 @@ def _start_floors(x0: np.ndarray, nA: int, nG: int, tm: TeamKernel) -> np.ndarra
     return floors
 
 
+def _buffered(tm: TeamKernel, d: float) -> TeamKernel:
+    """``tm`` with every obstacle and pair margin ``d`` wider (the hard floors, which
+    :func:`mrptree.planning.kernels.hard_floors` counts from the margins, stay where they
+    are)."""
+    return tm._replace(
+        radA=tm.radA + d,
+        radG=tm.radG + d,
+        marginA=tm.marginA + d,
+        marginG=tm.marginG + d,
+        margin=tm.margin + d,
+        rho_uav=tm.rho_uav + d,
+        rho_ugv=tm.rho_ugv + d,
+        rho_cross=tm.rho_cross + d,
+        pair_margin=tm.pair_margin + d,
+    )
+
+
 def _max_ticks(n_cars: int, cycle_s: float) -> int:
     return int(math.ceil((TURN_MAX_S + SETTLE_MAX_S) * max(n_cars, 1) / cycle_s))
 
@@ -377,10 +404,12 @@ def plan_form_up(
     base = 12 * nA
     yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
     err = [wrap(heading - y) for y in yaw]
-    reverse = min((abs(e) for e in err), default=0.0) > REVERSE_RAD
-    if heading_spread(yaw) <= TRIGGER_RAD and not reverse:
+    apart = heading_spread(yaw) > TRIGGER_RAD
+    if not apart and min((abs(e) for e in err), default=0.0) <= REVERSE_RAD:
         return None
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
+    if not apart:  # the formation reverses (see PLAN_BUFFER_M)
+        tm = _buffered(tm, PLAN_BUFFER_M)
     max_ticks = _max_ticks(len(cars), cycle_s)
     floors = _start_floors(x0, nA, nG, tm)
 
