@@ -14,22 +14,24 @@ from mrptree.agent import Agent
 from mrptree.families import generate
 from mrptree.planning.formup import (
     ALIGNED_RAD,
+    PLAN_BUFFER_M,
+    REVERSE_RAD,
     TRIGGER_RAD,
     departure_heading,
     plan_form_up,
     predict,
     wrap,
 )
-from mrptree.planning.kernels import team_slack
+from mrptree.planning.kernels import ref_slack, team_slack
 from mrptree.scenario import parse_scenario
 from mrptree.sim.run import run_mission
 from mrptree.team import Team
 
 
-def _two_cars(yaw: float, wall_ahead_m: float | None, goal=(6.0, 18.0)):
+def _two_cars(yaw: float, wall_ahead_m: float | None, goal=(6.0, 18.0), yaw1: float = math.pi):
     """Two cars in an open 30 x 32 m world, the goal to the west: ``ugv0`` at (15, 16)
     facing ``yaw``, optionally a wall ``wall_ahead_m`` ahead of it along +x; ``ugv1`` 4 m
-    north of it facing the goal."""
+    north of it facing ``yaw1`` (default: the goal)."""
     obstacles = []
     if wall_ahead_m is not None:
         x = 15.0 + wall_ahead_m
@@ -41,7 +43,7 @@ def _two_cars(yaw: float, wall_ahead_m: float | None, goal=(6.0, 18.0)):
             "type": "ugv",
             "group": "ground",
             "start": [15.0, 20.0],
-            "yaw_rad": math.pi,
+            "yaw_rad": yaw1,
         },
     ]
     return parse_scenario(
@@ -116,6 +118,50 @@ def test_a_form_up_only_for_a_car_that_faces_well_off_its_way():
     assert abs(wrap(heading - math.pi)) < 0.2 and p is None
     _, _, _, p = _plan(_two_cars(math.pi + 1.2 * TRIGGER_RAD, None))
     assert p is not None and p.cars == (0,)
+
+
+@pytest.mark.timeout(120)
+def test_cars_that_all_face_away_from_their_way_turn_round_with_wider_margins():
+    """Both cars face east, the goal is west: they agree on their heading, but the
+    formation must reverse, so they turn round first; that form-up keeps every margin
+    PLAN_BUFFER_M wide (it is followed on noisy measurements). Facing 100 deg off their
+    way, the formation turns as a whole: no form-up."""
+    # a wall 3 m ahead of ugv0: the quickest turn would aim an arc within 0.15 m of its
+    # margin (the plan without the wider margins)
+    a, heading, x0, p = _plan(_two_cars(0.0, 3.0, yaw1=0.0))
+    assert abs(wrap(heading - math.pi)) < 0.2
+    assert p is not None and sorted(p.cars) == [0, 1]
+    X = predict(p, x0, a.tm)
+    assert X is not None
+    assert all(abs(wrap(X[-1, 5 * i + 3] - heading)) <= ALIGNED_RAD + 0.02 for i in (0, 1))
+    posA, posG, slack = np.empty((0, 3)), np.empty((2, 2)), np.empty(5)
+    f, x, rslack = p.fresh(), x0, np.empty(2)
+    for xn in X:
+        team_slack(xn, 0, 2, a.tm, posA, posG, slack)
+        assert np.all(slack >= PLAN_BUFFER_M - 1e-9)
+        refA, refG = f.refs(x)  # the references that led there
+        ref_slack(refA, refG, a.tm, rslack)
+        assert np.all(rslack >= PLAN_BUFFER_M - 1e-9)
+        x = xn
+    off = math.pi + math.radians(100.0)
+    assert REVERSE_RAD > math.radians(100.0)
+    assert _plan(_two_cars(off, None, yaw1=off))[3] is None
+
+
+@pytest.mark.timeout(300)
+def test_a_formation_that_must_reverse_at_a_waypoint_forms_up_and_completes():
+    """ugv_only-004 of the robustness study (generated, not tuned): its two cars reach
+    waypoint wp2 facing 120-180 deg away from the way on; before the reversing form-up it
+    stalled there on every seed (no progress toward wp3 for 60 s). Now they turn round
+    and the mission completes, no contact, no G violation on true states."""
+    sc = generate("ugv_only", 4, seed=0).scenario
+    out = run_mission(sc, seed=1, planners="shared")
+    s = out.summary
+    assert s.collisions.obstacle == 0 and s.collisions.inter_robot == 0
+    assert s.mission_complete, s.failure_reason
+    events = [e for _, e in out.agents[0].events]
+    i_up = next(i for i, e in enumerate(events) if e.startswith("form-up:"))
+    assert events.index("stage wp3 begins") <= i_up + 2 and "form-up done" in events
 
 
 @pytest.mark.timeout(120)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import threading
 from pathlib import Path
 from typing import Any
@@ -116,6 +117,36 @@ def test_watch_progress_and_new_stages_restart_the_clock() -> None:
     # after the plan has arrived, the wait for every robot is a phase of its own
     assert not w.observe(k + 1, 1, True, 2.0)
     assert "goal region (every robot)" in str(w.failure_reason("stalled", 300.0))
+
+
+@pytest.mark.timeout(30)
+def test_a_way_into_the_goal_that_gets_shorter_is_progress() -> None:
+    """A formation looping round to reverse: its cost-to-go rises for longer than
+    ``stall_s``; finding a way into the goal is progress, and so is each 0.5 m that way
+    gets shorter; it stalls ``stall_s`` after the way stops getting shorter."""
+    w = ProgressWatch(["go"], 0.1, 2.0, 0.5)
+    # 1.5 s without a way into the goal, the cost-to-go rising
+    assert not any(w.observe(k, 0, False, 10.0 + 0.1 * k) for k in range(15))
+    # a way found at tick 15, 0.125 m shorter every tick (0.5 m every 4 ticks) until
+    # tick 79, the cost-to-go still rising (7 s in all, far beyond stall_s)
+    way = {k: 12.0 - 0.125 * (k - 15) for k in range(15, 80)}
+    assert not any(w.observe(k, 0, False, 10.0 + 0.1 * k, False, p) for k, p in way.items())
+    # then it holds at 4.0 m: the last progress was tick 79 (15 + 4 * 16)
+    stalled = [w.observe(k, 0, False, 20.0, False, 4.0) for k in range(80, 120)]
+    assert stalled.index(True) + 80 == 79 + 20
+    reason = w.failure_reason("stalled", 300.0)
+    assert reason is not None and reason.startswith("stalled: no progress toward stage 'go'")
+
+
+@pytest.mark.timeout(30)
+def test_a_way_that_only_comes_and_goes_is_no_progress() -> None:
+    """A tree whose way into the goal is found, lost and found again no shorter (a team
+    stuck at a wall, its tree growing and pruned): the first find is progress, once;
+    the team is stalled ``stall_s`` after it."""
+    w = ProgressWatch(["go"], 0.1, 2.0, 0.5)
+    ways = [math.inf, 6.0, 6.2, math.inf, 5.8, 6.0] * 10
+    stalled = [w.observe(k, 0, False, 9.0, False, p) for k, p in enumerate(ways)]
+    assert stalled.index(True) == 1 + 20
 
 
 @pytest.mark.timeout(30)

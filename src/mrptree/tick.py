@@ -182,8 +182,9 @@ class ProgressWatch:
     phase (and a change of the team) restarts the clock. The team makes progress when the
     value falls ``min_gain_m`` below its value at the last progress (never while the
     geodesic field has no free path from the root to the goal: a team creeping toward a
-    walled-off goal makes no progress), or when the tree has a way into the stage goal and
-    that way has become ``min_gain_m`` shorter than at the last such progress (the
+    walled-off goal makes no progress), or when the tree finds a way into the stage goal
+    (once a phase) or that way has become ``min_gain_m`` shorter than at the last such
+    progress (the
     formation's speed times its ticks, :meth:`mrptree.agent.Agent.plan_to_go`; shared data
     too): a car formation that must reverse at a waypoint drives the long way round a loop
     first, away from the goal, and is not stalled while it follows it (ugv_only-005 of the
@@ -255,13 +256,10 @@ class ProgressWatch:
         if v <= self._anchor - self.min_gain and v < _NO_FREE_PATH:
             # (creeping toward a goal the formation has no free path to is no progress)
             self._anchor, self._anchor_tick = v, tick
-        if p < self._plan_anchor:
-            # the way into the goal got shorter: progress when by min_gain (the first way
-            # found is none: it only sets the mark)
-            if p <= self._plan_anchor - self.min_gain:
-                self._anchor_tick = tick
-            if p <= self._plan_anchor - self.min_gain or math.isinf(self._plan_anchor):
-                self._plan_anchor = p
+        if p < math.inf and p <= self._plan_anchor - self.min_gain:
+            # a way into the goal found (once a phase: the mark never goes back to inf),
+            # or one min_gain shorter than at the last such progress
+            self._plan_anchor, self._anchor_tick = p, tick
         if self.stall_ticks is not None and tick - self._anchor_tick >= self.stall_ticks:
             if self.stalled_at is None:
                 self.stalled_at = tick
