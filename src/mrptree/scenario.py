@@ -75,9 +75,12 @@ class Timing(_Strict):
     """A run ends early, not complete (``failure_reason`` "stalled: ..."), when the team has
     made no progress toward the stage goal for this long (s; 0 or null: never). Progress: the
     planner's cost-to-go of the executed plan's formation centre falls ``stall_progress_m``
-    below its value at the last progress; a new stage restarts the clock."""
+    below its value at the last progress, or the tree finds a way into the stage goal, or
+    that way gets ``stall_progress_m`` shorter (the formation's speed times its ticks); a
+    new stage restarts the clock (:class:`mrptree.tick.ProgressWatch`)."""
     stall_progress_m: PosFloat = 0.5
-    """The least decrease of the cost-to-go (m) that counts as progress (see ``stall_s``)."""
+    """The least decrease of the cost-to-go, or of the way into the goal (m), that counts
+    as progress (see ``stall_s``)."""
 
     @model_validator(mode="after")
     def _divides(self) -> Timing:
