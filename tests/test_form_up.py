@@ -20,6 +20,7 @@ from mrptree.planning.formup import (
     departure_heading,
     plan_form_up,
     predict,
+    u_turn_fits,
     wrap,
 )
 from mrptree.planning.kernels import ref_slack, team_slack
@@ -146,6 +147,29 @@ def test_cars_that_all_face_away_from_their_way_turn_round_with_wider_margins():
     off = math.pi + math.radians(100.0)
     assert REVERSE_RAD > math.radians(100.0)
     assert _plan(_two_cars(off, None, yaw1=off))[3] is None
+
+
+@pytest.mark.timeout(120)
+def test_a_reversing_formation_turns_round_as_a_whole_where_a_u_turn_fits():
+    """Both cars face east, the goal is west. In the open world the formation's U-turn
+    (radius: its turning radius, with room for its slots and the cars) fits: the agent
+    plans no form-up, the tree turns the formation. With a wall 3 m ahead neither half
+    circle fits: the cars turn round in place first."""
+    open_world = Agent(Team(_two_cars(0.0, None, yaw1=0.0)), None)
+    assert open_world.form_up is None
+    walled = Agent(Team(_two_cars(0.0, 3.0, yaw1=0.0)), None)
+    assert walled.form_up is not None and sorted(walled.form_up[0].cars) == [0, 1]
+    st = walled.stage
+    tree = walled.tree
+    c, h = tree.C[tree.root], float(tree.H[tree.root])
+    R = st.formation.turn_radius
+    assert R > 0.0
+    assert u_turn_fits(c, h, R, 1.0, open_world.tm)
+    assert not u_turn_fits(c, h, R, 1.0, walled.tm)
+    # both half circles reach R ahead of the centre: a wall R + room ahead is the limit
+    for ahead, fits in ((R + 1.0 - 0.05, False), (R + 1.0 + 0.05, True)):
+        tm = Agent(Team(_two_cars(0.0, ahead, yaw1=0.0)), None).tm
+        assert u_turn_fits(c, h, R, 1.0, tm) is fits
 
 
 @pytest.mark.timeout(300)

@@ -47,7 +47,13 @@ import numpy as np
 from mrptree.errors import ConfigurationError, PlannerError
 from mrptree.formation import Formation
 from mrptree.mission import StagePlan, assign_slots, fit_slots, plan_stages
-from mrptree.planning.formup import FormUp, departure_heading, lookahead_refs, plan_form_up
+from mrptree.planning.formup import (
+    FormUp,
+    departure_heading,
+    lookahead_refs,
+    plan_form_up,
+    u_turn_fits,
+)
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic
 from mrptree.planning.kdata import (
     FormationKernel,
@@ -497,8 +503,20 @@ class Agent:
             return
         radii = np.array([self.team.params[t].min_turning_radius_m for t in st.activeG])
         states = [_at_rest(np.asarray(x, dtype=np.float64)) for x in team_x]
+        c = tree.C[tree.root]
+        _, refG = self.node_refs(tree.root)
+        room = float(np.max(np.hypot(refG[:, 0] - c[0], refG[:, 1] - c[1]) + self.tm.radG))
+        h = float(tree.H[tree.root])
+        turns_round = u_turn_fits(c, h, st.formation.turn_radius, room, self.tm)
         plan = plan_form_up(
-            self._pack(states), st.activeA.size, nG, self.tm, heading, radii, self.cycle_s
+            self._pack(states),
+            st.activeA.size,
+            nG,
+            self.tm,
+            heading,
+            radii,
+            self.cycle_s,
+            turns_round,
         )
         if plan is None:
             return

@@ -40,7 +40,13 @@ import numpy as np
 
 from mrptree.planning.heuristic import EuclideanHeuristic, GeodesicHeuristic, descent_path
 from mrptree.planning.kdata import TeamKernel
-from mrptree.planning.kernels import ratchet_ok, ref_slack, start_floors, team_cycle
+from mrptree.planning.kernels import (
+    clearance2,
+    ratchet_ok,
+    ref_slack,
+    start_floors,
+    team_cycle,
+)
 
 TRIGGER_RAD = math.radians(60.0)
 """A form-up is planned when two cars of the stage face more than this apart (cars that
@@ -54,6 +60,9 @@ waypoint rarely leaves room for, and the tree then loops the team round the long
 stalls (ugv_only-004 of the robustness study: two cars at a waypoint 120-180 deg from the
 way on, stalled on every seed). Such a form-up is planned with margins
 :data:`PLAN_BUFFER_M` wider (the formation has another way out, the long one round)."""
+
+U_TURN_STEP_RAD = math.radians(5.0)
+"""Spacing of the points checked along a U-turn (:func:`u_turn_fits`)."""
 
 PLAN_BUFFER_M = 0.15
 """A reversing form-up (:data:`REVERSE_RAD`) is planned with every obstacle and pair
@@ -288,6 +297,22 @@ def _start_floors(x0: np.ndarray, nA: int, nG: int, tm: TeamKernel) -> np.ndarra
     return floors
 
 
+def u_turn_fits(
+    c: np.ndarray, heading: float, turn_radius: float, room: float, tm: TeamKernel
+) -> bool:
+    """Whether a ground formation centred at ``c`` facing ``heading`` can turn round as a
+    whole: its centre on a half circle of ``turn_radius`` to its left or to its right,
+    every point of it at least ``room`` (the cars' slot radius plus their planning radius)
+    from the ground obstacles and the walls of ``tm``. Shared data only."""
+    phi = np.arange(0.0, math.pi + 1e-9, U_TURN_STEP_RAD)
+    for side in (1.0, -1.0):
+        x = c[0] + side * turn_radius * (np.sin(heading + side * phi) - math.sin(heading))
+        y = c[1] + side * turn_radius * (math.cos(heading) - np.cos(heading + side * phi))
+        if all(clearance2(a, b, tm.boxes2, tm.size) >= room for a, b in zip(x, y, strict=True)):
+            return True
+    return False
+
+
 def _buffered(tm: TeamKernel, d: float) -> TeamKernel:
     """``tm`` with every obstacle and pair margin ``d`` wider (the hard floors, which
     :func:`mrptree.planning.kernels.hard_floors` counts from the margins, stay where they
@@ -393,19 +418,21 @@ def plan_form_up(
     heading: float,
     turn_radii: np.ndarray,
     cycle_s: float,
+    turns_round: bool = False,
 ) -> FormUp | None:
     """The form-up of the stage's team at flat state ``x0`` (its UAVs then its cars) to
     ``heading``, or None when the cars need none (no two face more than
     :data:`TRIGGER_RAD` apart and some car faces within :data:`REVERSE_RAD` of
-    ``heading``) or some car that should turn cannot (see the module's
-    description). ``turn_radii`` are the
+    ``heading``, or they all face more than that off it but the formation ``turns_round``
+    as a whole, :func:`u_turn_fits`) or some car that should turn cannot (see the
+    module's description). ``turn_radii`` are the
     cars' minimum turning radii. The form-up returned is at its beginning; its
     ``duration_s`` is how long it took on the planner's model."""
     base = 12 * nA
     yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
     err = [wrap(heading - y) for y in yaw]
     apart = heading_spread(yaw) > TRIGGER_RAD
-    if not apart and min((abs(e) for e in err), default=0.0) <= REVERSE_RAD:
+    if not apart and (turns_round or min((abs(e) for e in err), default=0.0) <= REVERSE_RAD):
         return None
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
     if not apart:  # the formation reverses (see PLAN_BUFFER_M)
