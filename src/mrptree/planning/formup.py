@@ -54,12 +54,14 @@ all face one way move as a formation: it turns or backs up as a whole)."""
 
 REVERSE_RAD = math.radians(120.0)
 """A form-up is also planned when every car of the stage faces more than this off the
-departure heading: the formation must reverse. A ground formation turns about its
-centre on an arc of its own radius plus the cars' turning radius, which a cluttered
-waypoint rarely leaves room for, and the tree then loops the team round the long way or
-stalls (ugv_only-004 of the robustness study: two cars at a waypoint 120-180 deg from the
-way on, stalled on every seed). Such a form-up is planned with margins
-:data:`PLAN_BUFFER_M` wider (the formation has another way out, the long one round)."""
+departure heading: the formation must reverse. A ground formation's centre turns on an
+arc of the formation's turning radius, its outer cars wider still, which a cluttered
+waypoint often leaves no room for; the tree then loops the team round the long way or
+stalls (ugv_only-004 of the robustness study: two cars nosed into a corner, 120-180 deg
+from the way on, stalled on every seed). Not when the formation's U-turn fits
+(:func:`u_turn_fits`, decided by the caller: ``turns_round``): turning it round as a
+whole is quicker. Such a form-up is planned with margins :data:`PLAN_BUFFER_M` wider
+(the formation has another way out, the long one round)."""
 
 U_TURN_STEP_RAD = math.radians(5.0)
 """Spacing of the points checked along a U-turn (:func:`u_turn_fits`)."""
