@@ -184,12 +184,12 @@ class ProgressWatch:
     geodesic field has no free path from the root to the goal: a team creeping toward a
     walled-off goal makes no progress), or when the tree finds a way into the stage goal
     (once a phase) or that way has become ``min_gain_m`` shorter than at the last such
-    progress (the
-    formation's speed times its ticks, :meth:`mrptree.agent.Agent.plan_to_go`; shared data
-    too): a car formation that must reverse at a waypoint drives the long way round a loop
-    first, away from the goal, and is not stalled while it follows it (ugv_only-005 of the
-    robustness study was stopped 17 s short of its goal after a 60 s loop). A phase without
-    progress for ``stall_s`` is a stall (``stall_s`` None or 0: never).
+    progress (the formation's speed times its ticks,
+    :meth:`mrptree.agent.Agent.plan_to_go`; shared data too): a car formation that must
+    reverse at a waypoint drives the long way round a loop first, away from the goal, and
+    is not stalled while it follows it (ugv_only-005 of the robustness study was stopped
+    17 s short of its goal after a 60 s loop). A phase without progress for ``stall_s`` is
+    a stall (``stall_s`` None or 0: never).
 
     Parameters
     ----------
