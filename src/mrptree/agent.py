@@ -503,11 +503,15 @@ class Agent:
             return
         radii = np.array([self.team.params[t].min_turning_radius_m for t in st.activeG])
         states = [_at_rest(np.asarray(x, dtype=np.float64)) for x in team_x]
-        c = tree.C[tree.root]
-        _, refG = self.node_refs(tree.root)
-        room = float(np.max(np.hypot(refG[:, 0] - c[0], refG[:, 1] - c[1]) + self.tm.radG))
-        h = float(tree.H[tree.root])
-        turns_round = u_turn_fits(c, h, st.formation.turn_radius, room, self.tm)
+
+        def turns_round() -> bool:
+            """Whether the formation's U-turn fits (asked when its cars must reverse)."""
+            c = tree.C[tree.root]
+            _, refG = self.node_refs(tree.root)
+            room = float(np.max(np.hypot(refG[:, 0] - c[0], refG[:, 1] - c[1]) + self.tm.radG))
+            h = float(tree.H[tree.root])
+            return u_turn_fits(c, h, st.formation.turn_radius, room, self.tm)
+
         plan = plan_form_up(
             self._pack(states),
             st.activeA.size,

@@ -35,6 +35,7 @@ from __future__ import annotations
 import copy
 import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -420,21 +421,23 @@ def plan_form_up(
     heading: float,
     turn_radii: np.ndarray,
     cycle_s: float,
-    turns_round: bool = False,
+    turns_round: Callable[[], bool] | None = None,
 ) -> FormUp | None:
     """The form-up of the stage's team at flat state ``x0`` (its UAVs then its cars) to
     ``heading``, or None when the cars need none (no two face more than
     :data:`TRIGGER_RAD` apart and some car faces within :data:`REVERSE_RAD` of
-    ``heading``, or they all face more than that off it but the formation ``turns_round``
-    as a whole, :func:`u_turn_fits`) or some car that should turn cannot (see the
-    module's description). ``turn_radii`` are the
-    cars' minimum turning radii. The form-up returned is at its beginning; its
+    ``heading``, or they all face more than that off it but the formation
+    ``turns_round()`` as a whole, e.g. :func:`u_turn_fits`, asked only then) or some car
+    that should turn cannot (see the module's description). ``turn_radii`` are the cars'
+    minimum turning radii. The form-up returned is at its beginning; its
     ``duration_s`` is how long it took on the planner's model."""
     base = 12 * nA
     yaw = [float(x0[base + 5 * i + 3]) for i in range(nG)]
     err = [wrap(heading - y) for y in yaw]
     apart = heading_spread(yaw) > TRIGGER_RAD
-    if not apart and (turns_round or min((abs(e) for e in err), default=0.0) <= REVERSE_RAD):
+    if not apart and min((abs(e) for e in err), default=0.0) <= REVERSE_RAD:
+        return None
+    if not apart and turns_round is not None and turns_round():
         return None
     cars = [i for i in range(nG) if abs(err[i]) > TURN_TOLERANCE_RAD]
     if not apart:  # the formation reverses (see PLAN_BUFFER_M)
